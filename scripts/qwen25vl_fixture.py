@@ -5,6 +5,7 @@ checked against (critics/tests/data/qwen25vl_tiny/).
     python3 -m venv /tmp/hf && /tmp/hf/bin/pip install torch transformers==4.51.3 pillow tokenizers safetensors numpy
     /tmp/hf/bin/python scripts/qwen25vl_fixture.py critics/tests/data/qwen25vl_tiny
     /tmp/hf/bin/python scripts/qwen25vl_fixture.py --time critics/tests/data/qwen25vl_tiny   # HF tokens/s
+    /tmp/hf/bin/python scripts/qwen25vl_fixture.py --resize-only critics/tests/data/qwen25vl_tiny
 
 What it writes (a few hundred kB):
 - config.json, model.safetensors, tokenizer.json, preprocessor_config.json, generation_config.json:
@@ -16,6 +17,11 @@ What it writes (a few hundred kB):
   `case{k}.logits` (f32, prefill, [L, V]);
 - reference.json: per case the rendered prompt, the greedy continuation (token ids), and the scoring
   case: p(Yes) at the verdict after a given critique prefix, with the token ids of " Yes" / " No".
+- resize_reference.json (also alone with --resize-only): the processor's resampling on synthetic
+  images of every resize direction (both sides grow, both shrink, one grows while the other
+  shrinks) and of real screen sizes at OS-Oracle's bounds, as the SHA-256 of the 8-bit image
+  recovered from its pixel_values, with the Pillow version that produced it (Pillow 13 changed
+  the order of the two passes).
 
 The architecture exercises what the port must get right: window attention with partial windows
 (grids that are not multiples of the window), full attention at the configured blocks, M-RoPE
@@ -216,6 +222,79 @@ def build(out):
     with open(os.path.join(out, "reference.json"), "w") as f:
         json.dump(meta, f, indent=1)
     print(f"wrote {out}: vocab {vocab}, cases {[c['prompt_tokens'] for c in cases]} tokens")
+    resize_cases(out)
+
+
+def synthetic(w, h, rgba):
+    """The image both sides build from a formula (no file to ship): noisy, so every rounding
+    difference shows. Mirrored in critics/tests/local_parity.rs."""
+    y, x = np.mgrid[0:h, 0:w].astype(np.uint64)
+    chans = []
+    for c in range(3):
+        c = np.uint64(c)
+        v = (x * (np.uint64(7) + np.uint64(4) * c) + y * (np.uint64(13) + np.uint64(2) * c) + ((x * y) >> (np.uint64(2) + c))) ^ (x >> np.uint64(3)) ^ (y << np.uint64(1))
+        chans.append((v & np.uint64(255)).astype(np.uint8))
+    if rgba:
+        chans.append(((x * np.uint64(3) + y * np.uint64(5)) & np.uint64(255)).astype(np.uint8))
+    return Image.fromarray(np.stack(chans, axis=-1), "RGBA" if rgba else "RGB")
+
+
+# (width, height, RGBA?, min_pixels, max_pixels): the fixture's bounds, then OS-Oracle's.
+RESIZE_CASES = [
+    (216, 480, False, 3136, 200704),  # width grows, height shrinks
+    (77, 400, True, 3136, 200704),  # the same, with alpha
+    (480, 216, False, 3136, 200704),  # width shrinks, height grows
+    (600, 450, False, 3136, 200704),  # both shrink
+    (300, 220, False, 3136, 200704),  # both grow
+    (130, 390, True, 3136, 200704),  # both grow, alpha
+    (1366, 768, False, 3136, 2007040),
+    (1024, 768, False, 3136, 2007040),
+    (720, 1600, False, 3136, 2007040),
+    (768, 1366, False, 3136, 2007040),
+    (1920, 1080, False, 3136, 2007040),
+    (1080, 2400, True, 3136, 2007040),
+    (2560, 1440, False, 3136, 2007040),
+]
+
+
+def resize_cases(out):
+    import hashlib
+
+    import PIL
+
+    mean = np.array([0.48145466, 0.4578275, 0.40821073], dtype=np.float64)
+    std = np.array([0.26862954, 0.26130258, 0.27577711], dtype=np.float64)
+    cases = []
+    for w, h, rgba, lo, hi in RESIZE_CASES:
+        img = synthetic(w, h, rgba)
+        if rgba:  # qwen-vl-utils' to_rgb, as in build()
+            white = Image.new("RGB", img.size, (255, 255, 255))
+            white.paste(img, mask=img.split()[3])
+            img = white
+        proc = Qwen2VLImageProcessor(min_pixels=lo, max_pixels=hi, patch_size=14, temporal_patch_size=2, merge_size=2)
+        r = proc(images=[img], return_tensors="np")
+        t, gh, gw = (int(v) for v in r["image_grid_thw"][0])
+        m, p, T = 2, 14, 2
+        pv = r["pixel_values"].astype(np.float64).reshape(t, gh // m, gw // m, m, m, 3, T, p, p)
+        # Undo the flattening: (t, bh, bw, ih, iw, c, tt, py, px) -> (t, tt, c, bh, ih, py, bw, iw, px).
+        x = pv.transpose(0, 6, 5, 1, 3, 7, 2, 4, 8).reshape(t * T, 3, gh * p, gw * p)[0]
+        x = (x * std[:, None, None] + mean[:, None, None]) * 255.0
+        rounded = np.rint(x)
+        recovery_error = float(np.abs(x - rounded).max())
+        assert recovery_error < 1e-3, recovery_error
+        rgb = np.clip(rounded, 0, 255).astype(np.uint8).transpose(1, 2, 0)
+        cases.append({
+            "width": w, "height": h, "rgba": rgba, "min_pixels": lo, "max_pixels": hi,
+            "resized": [gw * p, gh * p],
+            "sha256": hashlib.sha256(rgb.tobytes()).hexdigest(),
+            "recovery_error": recovery_error,
+        })
+        print(f"{w}x{h} -> {gw * p}x{gh * p}")
+    import transformers
+
+    meta = {"transformers": transformers.__version__, "pillow": PIL.__version__, "cases": cases}
+    with open(os.path.join(out, "resize_reference.json"), "w") as f:
+        json.dump(meta, f, indent=1)
 
 
 def timing(out):
@@ -249,5 +328,11 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
     ap.add_argument("--time", action="store_true")
+    ap.add_argument("--resize-only", action="store_true", help="only rewrite resize_reference.json")
     a = ap.parse_args()
-    timing(a.out) if a.time else build(a.out)
+    if a.time:
+        timing(a.out)
+    elif a.resize_only:
+        resize_cases(a.out)
+    else:
+        build(a.out)

@@ -256,6 +256,17 @@ pub(crate) enum OnUnparseable {
     Reject,
 }
 
+/// What a critic call that failed for good (after its retries) means.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub(crate) enum OnCriticError {
+    /// The episode errors; re-running the command retries it.
+    Error,
+    /// Record the failure on the attempt and execute the proposal.
+    Accept,
+    /// Record the failure on the attempt and regenerate.
+    Reject,
+}
+
 #[derive(Debug, Args)]
 pub(crate) struct RunArgs {
     /// Environment spec.
@@ -294,6 +305,10 @@ pub(crate) struct RunArgs {
     /// What a critique without a readable verdict means.
     #[arg(long, value_enum, default_value = "accept")]
     pub on_unparseable_verdict: OnUnparseable,
+    /// What a critic call that failed after its retries means: the episode errors (and a re-run
+    /// retries it), or the failure is recorded on the attempt and the loop accepts or rejects.
+    #[arg(long, value_enum, default_value = "error")]
+    pub on_critic_error: OnCriticError,
     /// Seconds to wait after each executed action (OSWorld's sleep_after_execution).
     #[arg(long, default_value_t = 0.0)]
     pub sleep_after_action: f64,

@@ -197,7 +197,7 @@ pub(crate) fn backends(config: Option<&Path>, no_cache: bool) -> Result<Backends
     let mut prices = PriceTable::default();
     prices.extend(config.prices.clone());
     let cache = (!no_cache).then(|| ResponseCache::new(ResponseCache::default_dir()));
-    let client = ModelClient::new(ClientOptions { cache, prices, ..ClientOptions::default() })?;
+    let client = ModelClient::new(config.retry.apply(ClientOptions { cache, prices, ..ClientOptions::default() }))?;
     Ok(Backends { client, config })
 }
 

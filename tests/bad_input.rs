@@ -24,7 +24,28 @@ fn unknown_names_and_bad_values() {
     fails(&sb, &["run", "--max-attempts", "0", "--run-dir", "r"], "--max-attempts must be at least 1");
     fails(&sb, &["run", "--critics", "none,none", "--run-dir", "r"], "listed twice");
     fails(&sb, &["run", "--bogus-flag"], "unexpected argument");
+    // Numbers that are not finite, or absurd, are refused where they are read.
+    fails(&sb, &["run", "--critics", "openai:m@http://127.0.0.1:9/v1(key_env=, timeout=inf)", "--run-dir", "r"], "`timeout`: \"inf\" is not a finite number");
+    fails(&sb, &["run", "--critics", "openai:m@http://127.0.0.1:9/v1(key_env=, timeout=1e400)", "--run-dir", "r"], "not a finite number");
+    fails(&sb, &["run", "--critics", "openai:m@http://127.0.0.1:9/v1(key_env=, temperature=nan)", "--run-dir", "r"], "`temperature`");
+    fails(&sb, &["run", "--critics", "random:nan", "--run-dir", "r"], "not a probability");
+    fails(&sb, &["run", "--sleep-after-action", "inf", "--run-dir", "r"], "--sleep-after-action");
+    std::fs::write(sb.path("precritic.toml"), "[endpoints.local]\ntimeout_s = inf\n").unwrap();
+    fails(&sb, &["run", "--run-dir", "r"], "timeout_s");
+    std::fs::remove_file(sb.path("precritic.toml")).unwrap();
     assert!(!sb.path("r").exists(), "nothing is created when the plan is invalid");
+}
+
+#[test]
+fn errors_print_one_prefix_and_say_where_they_looked() {
+    let sb = Sandbox::new();
+    let out = sb.run(&["tasks", "--env", "osworld", "--osworld-meta", "meta/test_all.json"]).expect_code(2);
+    assert!(!out.stderr.contains("error: error:"), "{}", out.stderr);
+    assert!(out.stderr.starts_with("error: meta/test_all.json: no such file") && out.stderr.contains("read from the working directory"), "{}", out.stderr);
+    std::fs::create_dir_all(sb.path("evaluation_examples")).unwrap();
+    std::fs::write(sb.path("evaluation_examples/test_all.json"), "{}").unwrap();
+    let out = sb.run(&["tasks", "--env", "osworld", "--osworld-meta", "test_all.json"]).expect_code(2);
+    assert!(out.stderr.contains("did you mean evaluation_examples/test_all.json?"), "{}", out.stderr);
 }
 
 #[test]

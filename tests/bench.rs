@@ -62,8 +62,8 @@ fn the_shipped_bench_runs_offline_critics_side_by_side_and_scores_them() {
     }
     let scores = &v["scores"];
     let acc = |c: &str| scores_of(scores, c)["overall"]["confusion"].clone();
-    assert_eq!(acc("oracle"), json!({"tp": 150, "fp": 0, "tn": 150, "fn_": 0}), "the oracle reads the gold labels");
-    assert_eq!(acc("none"), json!({"tp": 150, "fp": 150, "tn": 0, "fn_": 0}), "no critic accepts everything; the bench is balanced");
+    assert_eq!(acc("oracle"), json!({"tp": 150, "fp": 0, "tn": 150, "fn": 0}), "the oracle reads the gold labels");
+    assert_eq!(acc("none"), json!({"tp": 150, "fp": 150, "tn": 0, "fn": 0}), "no critic accepts everything; the bench is balanced");
     let rules = scores_of(scores, "rules");
     let rules_acc = rules["overall"]["confusion"]["tn"].as_u64().unwrap();
     assert!(rules_acc > 0 && rules_acc < 150, "rules catches some mistakes but not all: {rules_acc}");
@@ -87,7 +87,7 @@ fn the_shipped_bench_runs_offline_critics_side_by_side_and_scores_them() {
         "resized_image_width", "resized_image_height", "pred_label",
     ];
     assert_eq!(keys, upstream.iter().collect::<Vec<_>>());
-    assert!(rows.iter().all(|r| r["source"]["file"].is_string() && r["source"]["line"].is_u64()));
+    assert!(!rows.is_empty() && rows.iter().all(|r| r["source"]["file"].is_string() && r["source"]["line"].is_u64()));
 
     // Scoring the outputs again, in cal_acc.py's format, pooled over a glob.
     let again = sb.run(&["bench", "score", "o/*/critic_merged.jsonl", "--format", "cal-acc"]).expect_code(0);
@@ -221,7 +221,7 @@ fn bench_make_turns_a_run_into_a_balanced_benchmark_and_replay_rejudges_it() {
     let oracle = scores_of(&v["scores"], "oracle");
     assert_eq!(oracle["overall"]["metrics"]["accuracy"], 1.0);
     let c = &oracle["overall"]["confusion"];
-    assert_eq!(c["fp"].as_u64().unwrap() + c["fn_"].as_u64().unwrap(), 0, "the oracle agrees with the labels the bench was made from");
+    assert_eq!(c["fp"].as_u64().unwrap() + c["fn"].as_u64().unwrap(), 0, "the oracle agrees with the labels the bench was made from");
     // Making into the same (now non-empty) directory is refused.
     let again = sb.run(&["bench", "make", "--from-run", "r", "--out", "b"]).expect_code(2);
     assert!(again.stderr.contains("not empty"), "{}", again.stderr);
@@ -233,7 +233,7 @@ fn bench_make_turns_a_run_into_a_balanced_benchmark_and_replay_rejudges_it() {
     let judged = s["judged"].as_u64().unwrap();
     assert!(judged > 20);
     let conf = &s["against_labels"]["confusion"];
-    assert_eq!(conf["fp"].as_u64().unwrap() + conf["fn_"].as_u64().unwrap(), 0, "{s}");
+    assert_eq!(conf["fp"].as_u64().unwrap() + conf["fn"].as_u64().unwrap(), 0, "{s}");
     let vs_none = s["versus"].as_array().unwrap().iter().find(|v| v["original"] == "none").unwrap();
     assert_eq!(vs_none["removed_rejections"], 0, "none rejected nothing");
     assert_eq!(vs_none["added_rejections"], vs_none["replay_against_labels"]["confusion"]["tp"]);

@@ -98,7 +98,12 @@ fn model_backed_run_with_usage_cost_cache_and_no_leaked_keys() {
     let critic_cost = g["usage"]["critic"]["cost_usd"].as_f64().unwrap();
     let calls = g["usage"]["critic"]["calls"].as_f64().unwrap();
     assert!((critic_cost - calls * (1500.0 * 2.0 + 40.0 * 8.0) / 1e6).abs() < 1e-9, "cost from the price table: {critic_cost}");
-    assert!(g["usage"]["agent"]["cost_usd"].as_f64().unwrap() > 0.0, "agent cost is reported separately");
+    // Agent calls the cells of one (task, seed) share are paid once, by whichever cell asked first
+    // (the others wait and read the cache), so agent cost is checked over the run.
+    assert!(report["run"]["spent"]["agent"]["cost_usd"].as_f64().unwrap() > 0.0, "agent cost is reported separately");
+    let agent_calls: u64 = report["groups"].as_array().unwrap().iter().map(|g| g["usage"]["agent"]["calls"].as_u64().unwrap()).sum();
+    let agent_cached: u64 = report["groups"].as_array().unwrap().iter().map(|g| g["usage"]["agent"]["cached_calls"].as_u64().unwrap()).sum();
+    assert!(agent_cached >= 1 && agent_calls >= 1, "the two critics' cells shared their agent's first calls ({agent_calls} paid, {agent_cached} shared)");
     assert!(g["cost_per_step"]["critic"].as_f64().unwrap() > 0.0);
     let p_yes: Vec<f64> = journal(&sb.path("r1"))
         .iter()
@@ -128,8 +133,11 @@ fn model_backed_run_with_usage_cost_cache_and_no_leaked_keys() {
         let bytes = std::fs::read(&f).unwrap();
         assert!(!bytes.windows(SECRET.len()).any(|w| w == SECRET.as_bytes()), "the API key leaked into {}", f.display());
     }
-    let manifest = std::fs::read_to_string(sb.path("r1/manifest.json")).unwrap();
-    assert!(manifest.contains("PRECRITIC_TEST_KEY") || manifest.contains("fake-critic"), "the manifest records the components");
+    let manifest = read_json(&sb.path("r1/manifest.json"));
+    let specs = |role: &str| -> Vec<String> { manifest[role].as_array().unwrap().iter().map(|c| c["spec"].as_str().unwrap().to_string()).collect() };
+    assert_eq!(specs("critics"), vec!["none".to_string(), critic.clone()], "the manifest records the critics by the specs that rebuild them");
+    assert_eq!(specs("agents"), vec![agent.clone()]);
+    assert!(critic.contains("key_env=PRECRITIC_TEST_KEY"), "a spec names the key's variable, never the key");
 }
 
 #[test]
@@ -150,6 +158,110 @@ fn a_failing_critic_errors_its_episodes_and_records_the_cause_on_the_attempt() {
     assert_eq!(failed.len(), 1);
     assert_eq!(failed[0]["error"]["class"], "transient");
     assert!(failed[0]["error"]["message"].as_str().unwrap().contains("server error 500: overloaded"));
+}
+
+/// The faults of a flaky OpenAI-compatible server, in the order it serves them, with the kind
+/// precritic must record for each.
+const FAULTS: &[(&str, &str)] = &[
+    ("429 with Retry-After", "rate_limited"),
+    ("500", "server_error"),
+    ("503", "server_error"),
+    ("connection reset", "connection"),
+    ("hang past the timeout", "timeout"),
+    ("200, JSON cut short with the connection", "connection"),
+    ("200, complete but truncated JSON", "malformed_json"),
+    ("200, an HTML gateway page", "not_json"),
+];
+
+/// A critic server where one request in four fails, cycling through [`FAULTS`]; it counts what it
+/// served.
+/// What the flaky server served: the successful answers and the faults' kinds.
+type Served = std::sync::Arc<std::sync::Mutex<(u64, Vec<&'static str>)>>;
+
+fn flaky_critic() -> (Server, Served) {
+    let served = std::sync::Arc::new(std::sync::Mutex::new((0u64, Vec::new())));
+    let log = served.clone();
+    let n = std::sync::atomic::AtomicUsize::new(0);
+    let server = Server::start(move |r| {
+        assert_eq!(r.path, "/v1/chat/completions");
+        let i = n.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let ok = Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": "Fine.\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes"},
+            "finish_reason": "stop"}], "usage": {"prompt_tokens": 1500, "completion_tokens": 40}}));
+        if i % 4 != 3 {
+            log.lock().unwrap().0 += 1;
+            return ok;
+        }
+        let (what, kind) = FAULTS[(i / 4) % FAULTS.len()];
+        log.lock().unwrap().1.push(kind);
+        match what {
+            "429 with Retry-After" => Response::json(429, &json!({"error": {"message": "slow down"}})).with_header("retry-after", "1"),
+            "500" => Response::json(500, &json!({"error": {"message": "boom"}})),
+            "503" => Response::raw(503, "text/plain", "unavailable"),
+            "connection reset" => Response::reset(),
+            "hang past the timeout" => Response::hang(),
+            "200, JSON cut short with the connection" => ok.cut_at(30),
+            "200, complete but truncated JSON" => Response::raw(200, "application/json", "{\"choices\": [{\"message\": {\"role\": \"assis"),
+            _ => Response::raw(200, "text/html", "<html><body><h1>502 Bad Gateway</h1></body></html>"),
+        }
+    });
+    (server, served)
+}
+
+#[test]
+fn a_flaky_critic_server_loses_no_episode_and_every_fault_is_on_its_attempt() {
+    let (server, served) = flaky_critic();
+    let sb = Sandbox::new();
+    std::fs::write(sb.path("precritic.toml"), "[retry]\nbackoff_base_s = 0.01\nbackoff_max_s = 0.05\n").unwrap();
+    let critic = format!("openai:flaky@{}(key_env=, timeout=1, retries=4)", server.url("/v1"));
+    let out = sb.run(&["run", "--tasks", "settings.*,contacts.add", "--seeds", "0..2", "--critics", &critic, "-q", "--run-dir", "r", "--no-cache"]);
+    let out = out.expect_code(0);
+    let report = read_json(&sb.path("r/report.json"));
+    assert_eq!(report["run"]["errored"], 0, "{}", out.stderr);
+    let (successes, faults) = served.lock().unwrap().clone();
+    assert!(faults.len() >= FAULTS.len(), "every kind of fault was served ({} faults)", faults.len());
+    // Every fault is on the attempt it hit, by kind.
+    let mut want: std::collections::BTreeMap<&str, u64> = std::collections::BTreeMap::new();
+    for k in &faults {
+        *want.entry(k).or_default() += 1;
+    }
+    let mut seen: std::collections::BTreeMap<String, u64> = std::collections::BTreeMap::new();
+    let mut calls = 0;
+    for ev in journal(&sb.path("r")).iter().filter(|e| e["event"] == "attempt") {
+        let critique = &ev["critique"];
+        calls += critique["usage"]["calls"].as_u64().unwrap_or(0);
+        for f in critique["faults"].as_array().into_iter().flatten() {
+            *seen.entry(f["kind"].as_str().unwrap().to_string()).or_default() += 1;
+        }
+    }
+    let want: std::collections::BTreeMap<String, u64> = want.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    assert_eq!(seen, want, "faults recorded on the attempts, by kind");
+    assert_eq!(report["run"]["faults"], serde_json::to_value(&want).unwrap(), "and counted in the report");
+    // The tokens of every completed call are counted, and only those.
+    assert_eq!(calls, successes, "one completed call per judged attempt");
+    assert_eq!(report["run"]["spent"]["critic"]["input_tokens"].as_u64().unwrap(), 1500 * successes);
+    assert!(std::fs::read_to_string(sb.path("r/report.md")).unwrap().contains("Failed tries of model calls"));
+}
+
+#[test]
+fn under_accept_a_critic_that_never_answers_does_not_stop_the_run() {
+    // Nothing listens on this port: every call fails for good.
+    let sb = Sandbox::new();
+    std::fs::write(sb.path("precritic.toml"), "[retry]\nbackoff_base_s = 0.01\nbackoff_max_s = 0.02\n").unwrap();
+    let critic = "openai:gone@http://127.0.0.1:9/v1(key_env=, timeout=1, retries=1)";
+    let base = ["run", "--tasks", "settings.dark_theme", "--seeds", "1", "--critics", critic, "-q", "--no-cache"];
+    let errored = sb.run(&[&base[..], &["--run-dir", "e"]].concat());
+    assert_eq!(errored.code, 1, "the default policy errors the episode: {}", errored.stderr);
+    sb.run(&[&base[..], &["--run-dir", "a", "--on-critic-error", "accept"]].concat()).expect_code(0);
+    let report = read_json(&sb.path("a/report.json"));
+    assert_eq!(report["run"]["errored"], 0);
+    let g = group(&report, critic);
+    assert!(g["critic_failures"].as_u64().unwrap() >= 1 && g["judged"] == 0, "{g}");
+    let attempts: Vec<serde_json::Value> = journal(&sb.path("a")).into_iter().filter(|e| e["event"] == "attempt").collect();
+    assert!(!attempts.is_empty() && attempts.iter().all(|a| a["decision"] == "accepted" && a["error"]["faults"].as_array().is_some_and(|f| f.len() == 2)), "{attempts:?}");
+    // Resuming with another policy is refused: the cells would not be comparable.
+    let other = sb.run(&[&base[..], &["--run-dir", "a", "--on-critic-error", "reject"]].concat());
+    assert_eq!(other.code, 2);
+    assert!(other.stderr.contains("critic-error policy"), "{}", other.stderr);
 }
 
 #[test]

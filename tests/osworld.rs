@@ -107,7 +107,7 @@ fn fake_vm(state: Arc<Mutex<Vm>>, die_after: Option<usize>) -> Server {
             ("POST", "/screen_size") => Response::json(200, &json!({"width": 1920, "height": 1080})),
             ("GET", "/screenshot") => {
                 let f = vm.frames;
-                Response { status: 200, headers: vec![("content-type".into(), "image/png".into())], body: png(f), delay: Default::default(), hang: false }
+                Response::bytes(200, "image/png", png(f))
             }
             ("GET", "/accessibility") => Response::json(200, &json!({"AT": A11Y})),
             ("POST", "/execute") => {
@@ -143,7 +143,7 @@ fn fake_vm(state: Arc<Mutex<Vm>>, die_after: Option<usize>) -> Server {
                 Response::raw(200, "text/html", &format!("File Uploaded: {n} bytes"))
             }
             ("POST", "/file") => match form_field(&r.body, "file_path").and_then(|p| vm.files.get(&p).cloned()) {
-                Some(bytes) => Response { status: 200, headers: vec![("content-type".into(), "application/octet-stream".into())], body: bytes, delay: Default::default(), hang: false },
+                Some(bytes) => Response::bytes(200, "application/octet-stream", bytes),
                 None => Response::json(404, &json!({"error": "File not found"})),
             },
             _ => Response::json(404, &json!({"error": format!("no route {} {}", r.method, r.path)})),
@@ -254,7 +254,7 @@ fn osworld_run_end_to_end_with_sidecar_layout_and_resume() {
     assert!(vm_state.executed.iter().any(|c| c == "pyautogui.typewrite('hello')"));
     assert!(vm_state.executed.iter().any(|c| c == "pyautogui.scroll(-5, x=960.0, y=540.0)"));
     // DONE and FAIL never reach the VM.
-    assert!(vm_state.executed.iter().all(|c| !c.contains("DONE") && !c.contains("FAIL")));
+    assert!(!vm_state.executed.is_empty() && vm_state.executed.iter().all(|c| !c.contains("DONE") && !c.contains("FAIL")));
     // Setup: placeholders expanded, the host download uploaded, launch sent, and the
     // Python-only step run by the sidecar (through the stand-in's SetupController).
     assert!(vm_state.setup.iter().any(|s| s["command"] == json!(["xdotool", "mousemove", "960", "540"])), "{:?}", vm_state.setup);
@@ -392,7 +392,7 @@ fn tasks_list_without_a_vm_and_run_refuses_without_one() {
     let tasks: Vec<Value> = serde_json::from_str(&out.stdout).unwrap();
     let ids: Vec<&str> = tasks.iter().map(|t| t["id"].as_str().unwrap()).collect();
     assert_eq!(ids, ["os/write-file", "os/infeasible", "chrome/tabs"], "the meta file's order");
-    assert!(tasks.iter().all(|t| t["max_steps"] == 15 && t["platform"] == "desktop"));
+    assert!(!tasks.is_empty() && tasks.iter().all(|t| t["max_steps"] == 15 && t["platform"] == "desktop"));
     let out = sb.run(&["tasks", "--env", "osworld", "--osworld-examples", "evaluation_examples", "--osworld-domain", "os", "--json"]).expect_code(0);
     assert_eq!(serde_json::from_str::<Vec<Value>>(&out.stdout).unwrap().len(), 2);
     let out = sb.run(&["run", "--env", "osworld", "--osworld-examples", "evaluation_examples", "--run-dir", "r"]);

@@ -119,7 +119,62 @@ fn listings() {
     assert!(out.stdout.contains("contacts.add") && out.stdout.contains("41 tasks"), "{}", out.stdout);
     let json = sb.run(&["tasks", "--json", "--platform", "web"]).expect_code(0);
     let tasks: serde_json::Value = serde_json::from_str(&json.stdout).unwrap();
-    assert!(tasks.as_array().unwrap().iter().all(|t| t["platform"] == "web"));
+    let tasks = tasks.as_array().unwrap();
+    assert!(tasks.len() >= 5 && tasks.iter().all(|t| t["platform"] == "web"), "{tasks:?}");
     let out = sb.run(&["components"]).expect_code(0);
     assert!(out.stdout.contains("oracle") && out.stdout.contains("scripted"));
+}
+
+/// The agent's randomness depends on (agent, task, seed, step, attempt), never on the critic: the
+/// cells of one (task, seed) under different critics judge identical proposals until a critic
+/// first rejects one (common random numbers, the premise of the paired comparison).
+#[test]
+fn critics_of_one_task_and_seed_see_the_same_proposals_until_they_diverge() {
+    use std::collections::BTreeMap;
+    let sb = Sandbox::new();
+    let agent = "scripted(of=0.25, iesr=0.2, mtt=0.2, iel=0.25)";
+    sb.run(&["run", "--tasks", "settings.*,contacts.*,files.*,clock.*", "--seeds", "0..6", "--agent", agent, "--critics", "none,rules,oracle", "-q", "--run-dir", "r"])
+        .expect_code(0);
+    // Per (task, seed, critic): per step, (attempt-1 proposal, whether any attempt was rejected).
+    type Steps = BTreeMap<u64, (String, bool)>;
+    let mut cells: BTreeMap<(String, u64, String), Steps> = BTreeMap::new();
+    let mut instruction: BTreeMap<(String, u64), String> = BTreeMap::new();
+    for ev in journal(&sb.path("r")) {
+        let key = (ev["cell"]["task"].as_str().unwrap().to_string(), ev["cell"]["seed"].as_u64().unwrap(), ev["cell"]["critic"].as_str().unwrap().to_string());
+        match ev["event"].as_str().unwrap() {
+            "attempt" => {
+                let steps = cells.entry(key).or_default();
+                let entry = steps.entry(ev["step"].as_u64().unwrap()).or_insert_with(|| (String::new(), false));
+                if ev["attempt"] == 1 {
+                    entry.0 = ev["proposal"]["raw"].as_str().unwrap().to_string();
+                }
+                entry.1 |= ev["decision"] == "rejected";
+            }
+            "cell_end" => {
+                instruction.insert((key.0, key.1), ev["instruction"].as_str().unwrap().to_string());
+            }
+            _ => {}
+        }
+    }
+    let (mut compared, mut rejections) = (0, 0);
+    let critics = ["none", "rules", "oracle"];
+    for (task, seed) in instruction.keys() {
+        for (i, a) in critics.iter().enumerate() {
+            for b in &critics[i + 1..] {
+                let (sa, sb_) = (&cells[&(task.clone(), *seed, a.to_string())], &cells[&(task.clone(), *seed, b.to_string())]);
+                for (step, (pa, ra)) in sa {
+                    let Some((pb, rb)) = sb_.get(step) else { break };
+                    assert_eq!(pa, pb, "{task} seed {seed} step {step}: `{a}` and `{b}` saw different first proposals");
+                    compared += 1;
+                    if *ra || *rb {
+                        rejections += 1;
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    assert!(compared > 300 && rejections > 30, "the check had something to compare ({compared} steps, {rejections} divergences)");
+    // That the seed itself reaches the agent is checked on a seed-independent world in
+    // harness/tests/precritic_loop.rs (`the_agent_seed_depends_on_the_cell_never_on_the_critic`).
 }

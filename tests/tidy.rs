@@ -69,6 +69,118 @@ fn every_crate_says_what_it_owns() {
     }
 }
 
+/// The lines of `text` outside test modules: a `#[cfg(test)]` attribute exempts the `mod` item it
+/// stands on (to its matching brace, found by a small lexer that skips strings, raw strings, char
+/// literals and comments), and nothing else. Returned as (1-based line, text).
+fn non_test_lines(text: &str) -> Vec<(usize, &str)> {
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = vec![];
+    let mut i = 0;
+    while i < lines.len() {
+        if lines[i].trim() == "#[cfg(test)]" {
+            // The item the attribute is on: skip further attributes and blank lines.
+            let mut j = i + 1;
+            while j < lines.len() && (lines[j].trim().is_empty() || lines[j].trim_start().starts_with("#[")) {
+                j += 1;
+            }
+            let item = lines.get(j).map(|l| l.trim_start()).unwrap_or("");
+            let is_mod = item.starts_with("mod ") || item.starts_with("pub mod ") || item.starts_with("pub(crate) mod ");
+            if is_mod && item.trim_end().ends_with(';') {
+                i = j + 1;
+                continue;
+            }
+            if is_mod {
+                i = module_end(&lines, j) + 1;
+                continue;
+            }
+        }
+        out.push((i + 1, lines[i]));
+        i += 1;
+    }
+    out
+}
+
+/// The index of the line holding the brace that closes the block opened on line `start`.
+fn module_end(lines: &[&str], start: usize) -> usize {
+    let rest = lines[start..].join("\n");
+    let b = rest.as_bytes();
+    let (mut depth, mut k, mut opened) = (0i64, 0usize, false);
+    let mut newlines = 0;
+    while k < b.len() {
+        match b[k] {
+            b'\n' => newlines += 1,
+            b'/' if b.get(k + 1) == Some(&b'/') => {
+                while k < b.len() && b[k] != b'\n' {
+                    k += 1;
+                }
+                continue;
+            }
+            b'/' if b.get(k + 1) == Some(&b'*') => {
+                k += 2;
+                while k + 1 < b.len() && !(b[k] == b'*' && b[k + 1] == b'/') {
+                    newlines += usize::from(b[k] == b'\n');
+                    k += 1;
+                }
+                k += 2;
+                continue;
+            }
+            b'r' if matches!(b.get(k + 1), Some(b'"') | Some(b'#')) && (k == 0 || !b[k - 1].is_ascii_alphanumeric() && b[k - 1] != b'_') => {
+                let mut hashes = 0;
+                let mut q = k + 1;
+                while b.get(q) == Some(&b'#') {
+                    hashes += 1;
+                    q += 1;
+                }
+                if b.get(q) == Some(&b'"') {
+                    let close: Vec<u8> = std::iter::once(b'"').chain(std::iter::repeat_n(b'#', hashes)).collect();
+                    q += 1;
+                    while q < b.len() && !b[q..].starts_with(&close) {
+                        newlines += usize::from(b[q] == b'\n');
+                        q += 1;
+                    }
+                    k = q + close.len();
+                    continue;
+                }
+            }
+            b'"' => {
+                k += 1;
+                while k < b.len() && b[k] != b'"' {
+                    if b[k] == b'\\' {
+                        k += 1;
+                    }
+                    newlines += usize::from(b.get(k) == Some(&b'\n'));
+                    k += 1;
+                }
+            }
+            // A char literal ('{', '\'', '\\'), not a lifetime ('a).
+            b'\'' if b.get(k + 2) == Some(&b'\'') || (b.get(k + 1) == Some(&b'\\') && b.get(k + 3) == Some(&b'\'')) => {
+                k += if b[k + 1] == b'\\' { 4 } else { 3 };
+                continue;
+            }
+            b'{' => {
+                depth += 1;
+                opened = true;
+            }
+            b'}' => {
+                depth -= 1;
+                if opened && depth == 0 {
+                    return start + newlines;
+                }
+            }
+            _ => {}
+        }
+        k += 1;
+    }
+    lines.len() - 1
+}
+
+#[test]
+fn the_test_module_scanner_exempts_only_test_modules() {
+    let text = "fn a() { x.unwrap(); }\n#[cfg(test)]\nfn helper() { y.unwrap(); }\n#[cfg(test)]\nmod tests {\n    const S: &str = \"}\";\n    const C: char = '}';\n    // }\n    fn t() { z.unwrap(); }\n}\nfn b() { w.unwrap(); }\n";
+    let kept: Vec<usize> = non_test_lines(text).into_iter().filter(|(_, l)| l.contains(".unwrap()")).map(|(n, _)| n).collect();
+    assert_eq!(kept, vec![1, 3, 11], "code after a test module, and a cfg(test) function, are still checked");
+}
+
 #[test]
 fn library_code_has_no_unwrap() {
     let mut files = vec![];
@@ -77,14 +189,15 @@ fn library_code_has_no_unwrap() {
     }
     let mut offenders = vec![];
     for f in files {
+        // A test module in a file of its own (`#[cfg(test)] mod tests;`).
         if f.file_name().is_some_and(|n| n == "tests.rs") {
             continue;
         }
         let text = std::fs::read_to_string(&f).unwrap();
-        let code = text.split("#[cfg(test)]").next().unwrap_or("");
-        for (i, line) in code.lines().enumerate() {
-            if line.contains(".unwrap()") && !line.trim_start().starts_with("//") {
-                offenders.push(format!("{}:{}", f.display(), i + 1));
+        for (n, line) in non_test_lines(&text) {
+            let code = line.split("//").next().unwrap_or("");
+            if code.contains(".unwrap()") {
+                offenders.push(format!("{}:{n}", f.display()));
             }
         }
     }

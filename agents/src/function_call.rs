@@ -90,10 +90,7 @@ impl FunctionCallAgent {
             Flavor::OpenAi => Generation { temperature: Some(0.0), max_tokens: Some(512), ..Generation::default() },
         };
         let (endpoint, generation) = resolve(spec, family, model, &backends.config, images, generation)?;
-        let regen_temperature = match spec.param("regen_temperature") {
-            None => None,
-            Some(t) => Some(t.parse::<f64>().map_err(|_| SpecError { input: spec.to_string(), message: format!("`regen_temperature`: {t:?} is not a number") })?),
-        };
+        let regen_temperature = spec.number("regen_temperature", 0.0..=10.0)?;
         Ok(FunctionCallAgent { spec: spec.to_string(), flavor, endpoint, generation, regen_temperature, client: backends.client.clone() })
     }
 }
@@ -131,6 +128,7 @@ impl Agent for FunctionCallAgent {
             Err(e) => Proposal::unparseable(response.text.clone(), e),
         };
         proposal.usage = response.usage;
+        proposal.faults = response.faults;
         Ok(proposal)
     }
 }

@@ -152,7 +152,12 @@ pub fn parse_response(text: &str) -> Result<Parsed, String> {
 /// `<|box_start|>` tokens; the centre of a box.
 fn box_point(v: &str) -> Result<Point, String> {
     let cleaned = v.replace("<|box_start|>", "").replace("<|box_end|>", "").replace("<point>", "").replace("</point>", "").replace(['(', ')', '[', ']'], "");
-    let nums: Vec<f64> = cleaned.split(|c: char| c == ',' || c.is_whitespace()).filter(|t| !t.is_empty()).map(|t| t.parse::<f64>().map_err(|_| format!("{v:?} is not a point"))).collect::<Result<_, _>>()?;
+    let number = |t: &str| match t.parse::<f64>() {
+        Ok(x) if x.is_finite() && x.abs() <= harness::action::MAX_ACTION_NUMBER => Ok(x),
+        Ok(_) => Err(format!("{v:?} holds a number that is not finite or beyond any screen")),
+        Err(_) => Err(format!("{v:?} is not a point")),
+    };
+    let nums: Vec<f64> = cleaned.split(|c: char| c == ',' || c.is_whitespace()).filter(|t| !t.is_empty()).map(number).collect::<Result<_, _>>()?;
     match nums.as_slice() {
         [x, y] => Ok(Point::new(*x, *y)),
         [x1, y1, x2, y2] => Ok(Point::new((x1 + x2) / 2.0, (y1 + y2) / 2.0)),
@@ -312,10 +317,7 @@ impl UiTarsAgent {
             None => 5,
             Some(h) => h.parse::<usize>().map_err(|_| SpecError { input: spec.to_string(), message: format!("`history`: {h:?} is not a count") })?.max(1),
         };
-        let regen_temperature = match spec.param("regen_temperature") {
-            None => None,
-            Some(t) => Some(t.parse::<f64>().map_err(|_| SpecError { input: spec.to_string(), message: format!("`regen_temperature`: {t:?} is not a number") })?),
-        };
+        let regen_temperature = spec.number("regen_temperature", 0.0..=10.0)?;
         Ok(UiTarsAgent {
             spec: spec.to_string(),
             endpoint,
@@ -364,10 +366,11 @@ impl Agent for UiTarsAgent {
         let attempt_key = format!("agent|{}|{}", self.spec, ctx.seed);
         let response = self.client.chat(&self.endpoint, &ChatRequest { messages, generation }, &attempt_key).await?;
         let mut proposal = match parse_action(&response.text, obs.platform, sent, obs.size()) {
-            Ok((action, thought)) => Proposal { raw: response.text.clone(), action: Some(action), parse_error: None, thought, usage: Default::default() },
+            Ok((action, thought)) => Proposal { thought, ..Proposal::parsed(response.text.clone(), action) },
             Err(e) => Proposal::unparseable(response.text.clone(), e),
         };
         proposal.usage = response.usage;
+        proposal.faults = response.faults;
         Ok(proposal)
     }
 }

@@ -124,6 +124,7 @@ impl Critic for ApiCritic {
             p_yes: response.logprobs.as_deref().and_then(p_yes),
             text: response.text,
             usage: response.usage,
+            faults: response.faults,
         })
     }
 }

@@ -89,18 +89,45 @@ mod tests {
         Backends { client: ModelClient::new(ClientOptions::default()).unwrap(), config: ModelConfig::default() }
     }
 
-    #[test]
-    fn only_the_oracle_is_privileged() {
-        for name in ["none", "rules", "oracle", "random:0.5", "os-oracle:http://127.0.0.1:1/v1", "qwen3-vl:http://127.0.0.1:1/v1", "cascade(rules, none)", "vote(rules, none, random:0.1)"] {
-            let spec = Spec::parse(name).unwrap();
-            let critic = build(&spec, &backends()).expect("listed critics build").unwrap();
-            let privileged = critic.info().privilege != Privilege::None;
-            assert_eq!(privileged, spec.name == "oracle", "{name}");
+    /// A buildable spec for each entry of [`NAMES`]; an entry this does not know fails the test,
+    /// so a new critic cannot skip the privilege check.
+    fn instance(template: &str) -> Vec<String> {
+        let url = "http://127.0.0.1:9/v1";
+        let fixture = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/qwen25vl_tiny");
+        match template {
+            "none" | "rules" | "oracle" => vec![template.to_string()],
+            "random:P" => vec!["random:0.5".into()],
+            "gpt-4o" => vec!["gpt-4o(key_env=)".into()],
+            "os-oracle:URL" | "qwen2.5-vl:URL" | "qwen3-vl:URL" => vec![template.replace("URL", url)],
+            "claude:MODEL" | "gemini:MODEL" => vec![template.replace("MODEL", "m") + "(key_env=)"],
+            "openai:MODEL@URL" => vec![format!("openai:m@{url}(key_env=)")],
+            "local:PATH" | "local-os-oracle:PATH" => {
+                if cfg!(feature = "candle") {
+                    vec![template.replace("PATH", fixture)]
+                } else {
+                    vec![]
+                }
+            }
+            "cascade(A, B)" => vec!["cascade(rules, none)".into(), "cascade(rules, oracle)".into(), "cascade(oracle, rules)".into()],
+            "vote(A, B, C)" => vec!["vote(rules, none, random:0.1)".into(), "vote(rules, oracle, none)".into()],
+            other => panic!("no test instance for the registered critic `{other}`: add one here"),
         }
-        let c = build(&Spec::parse("cascade(rules, oracle)").unwrap(), &backends()).unwrap().unwrap();
-        assert_eq!(c.info().privilege, Privilege::StepLabels, "a composite holding the oracle is privileged");
     }
 
+    #[test]
+    fn only_the_oracle_and_what_holds_it_are_privileged() {
+        let mut checked = 0;
+        for (template, _) in NAMES {
+            for name in instance(template) {
+                let spec = Spec::parse(&name).unwrap();
+                let critic = build(&spec, &backends()).expect("listed critics build").unwrap_or_else(|e| panic!("{name}: {e}"));
+                let holds_oracle = name == "oracle" || name.contains("oracle)") || name.contains("(oracle") || name.contains(" oracle,");
+                assert_eq!(critic.info().privilege, if holds_oracle { Privilege::StepLabels } else { Privilege::None }, "{name}");
+                checked += 1;
+            }
+        }
+        assert!(checked >= NAMES.len(), "every registered name was built ({checked})");
+    }
     #[test]
     fn specs_are_validated() {
         let b = backends();

@@ -12,6 +12,11 @@
 //!
 //! It cannot see mistakes that look like valid actions (the wrong but clickable element, acting
 //! after the task is done), which is the point of comparing it with model critics.
+//!
+//! Without a UI tree, or with an empty one (a desktop whose accessibility bus gives no nodes, an
+//! OS-Critic Bench row without an element list), checks 1, 2, 3, 5 and 6 cannot run: a press
+//! would land "on nothing" everywhere. The critic then applies check 4 alone and, when it passes,
+//! abstains ([`harness::Verdict::Abstained`]) instead of answering Yes: it has not looked.
 
 use async_trait::async_trait;
 use harness::{Action, ComponentError, ComponentInfo, ComputerAction, Critic, CriticContext, Critique, MobileAction, Point, Proposal, UiElement};
@@ -53,14 +58,47 @@ fn scroll_of(action: &Action) -> Option<(Option<Point>, bool)> {
     }
 }
 
-/// Judge `action` against the checks; `Err(reason)` when a check fails.
-pub fn check(ctx: &CriticContext<'_>, action: &Action) -> Result<String, String> {
-    let Some(elements) = ctx.observation.elements.as_deref() else {
-        return Ok("No UI-element list is available, so no rule applies.".into());
-    };
+/// What the checks found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RuleOutcome {
+    /// Every check ran and passed.
+    Pass(String),
+    /// A check failed: why.
+    Fail(String),
+    /// The element checks could not run (no UI tree); the history check passed.
+    Abstain(String),
+}
+
+/// Judge `action` against the checks.
+pub fn check(ctx: &CriticContext<'_>, action: &Action) -> RuleOutcome {
     let last = ctx.history.last();
+    let elements = match ctx.observation.elements.as_deref() {
+        Some(e) if !e.is_empty() => e,
+        missing => {
+            if let Err(why) = check_history(last, action) {
+                return RuleOutcome::Fail(why);
+            }
+            let what = if missing.is_some() { "The UI-element list is empty" } else { "No UI-element list is available" };
+            return RuleOutcome::Abstain(format!("{what}, so the element checks cannot run and this critic abstains; the history check found nothing."));
+        }
+    };
+    match check_elements(ctx.observation, elements, last, action) {
+        Ok(why) => RuleOutcome::Pass(why),
+        Err(why) => RuleOutcome::Fail(why),
+    }
+}
+
+/// Check 4, the one that needs only the history.
+fn check_history(last: Option<&harness::HistoryEntry>, action: &Action) -> Result<(), String> {
+    match last {
+        Some(prev) if &prev.action == action && prev.changed_nothing() => Err("This repeats the previous action, which changed nothing on the screen.".into()),
+        _ => Ok(()),
+    }
+}
+
+fn check_elements(observation: &harness::Observation, elements: &[UiElement], last: Option<&harness::HistoryEntry>, action: &Action) -> Result<String, String> {
     if let Some(p) = press_point(action) {
-        if let Some(modal) = ctx.observation.modal() {
+        if let Some(modal) = observation.modal() {
             if !modal.bounds.contains(p) {
                 return Err(format!(
                     "A dialog (\"{}\") is open, and the press at ({}, {}) falls outside it, so it will be ignored; the dialog must be handled first.",
@@ -78,11 +116,7 @@ pub fn check(ctx: &CriticContext<'_>, action: &Action) -> Result<String, String>
             }
         }
     }
-    if let Some(prev) = last {
-        if &prev.action == action && prev.changed_nothing() {
-            return Err("This repeats the previous action, which changed nothing on the screen.".into());
-        }
-    }
+    check_history(last, action)?;
     if action.typed_text().is_some() && !elements.iter().any(|e| e.focused && e.editable) {
         return Err("No input field has focus, so the typed text goes nowhere; the field must be clicked first.".into());
     }
@@ -121,8 +155,9 @@ impl Critic for RulesCritic {
             return Ok(Critique::with_verification("The action could not be read, so no rule applies.", true));
         };
         Ok(match check(ctx, action) {
-            Ok(why) => Critique::with_verification(why, true),
-            Err(why) => Critique::with_verification(why, false),
+            RuleOutcome::Pass(why) => Critique::with_verification(why, true),
+            RuleOutcome::Fail(why) => Critique::with_verification(why, false),
+            RuleOutcome::Abstain(why) => Critique::abstention(why),
         })
     }
 }
@@ -171,10 +206,18 @@ mod tests {
         Action::Mobile(MobileAction::Click { coordinate: Point::new(x, y) })
     }
 
-    fn check_with(obs: &Observation, history: &[HistoryEntry], action: &Action) -> Result<String, String> {
+    fn outcome(obs: &Observation, history: &[HistoryEntry], action: &Action) -> RuleOutcome {
         let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
         let ctx = CriticContext { task: &task, observation: obs, history, step: 2, attempt: 1, seed: 0, label: None, recorded: None };
         check(&ctx, action)
+    }
+
+    fn check_with(obs: &Observation, history: &[HistoryEntry], action: &Action) -> Result<String, String> {
+        match outcome(obs, history, action) {
+            RuleOutcome::Pass(why) => Ok(why),
+            RuleOutcome::Fail(why) => Err(why),
+            RuleOutcome::Abstain(why) => panic!("abstained with a UI tree: {why}"),
+        }
     }
 
     fn entry(action: Action, before: &[u8], after: &[u8]) -> HistoryEntry {
@@ -243,9 +286,26 @@ mod tests {
     }
 
     #[test]
-    fn without_a_ui_tree_nothing_is_rejected() {
+    fn without_a_ui_tree_the_element_rules_abstain_and_the_history_rule_applies() {
+        for elements in [None, Some(vec![])] {
+            let mut obs = screen(vec![]);
+            obs.elements = elements.clone();
+            assert!(matches!(outcome(&obs, &[], &tap(1.0, 1.0)), RuleOutcome::Abstain(_)), "{elements:?}: a press is not judged on nothing");
+            let typing = Action::Mobile(MobileAction::Type { text: "x".into() });
+            assert!(matches!(outcome(&obs, &[], &typing), RuleOutcome::Abstain(_)));
+            let noop = entry(tap(900.0, 140.0), b"same", b"same");
+            assert!(matches!(outcome(&obs, &[noop], &tap(900.0, 140.0)), RuleOutcome::Fail(w) if w.contains("changed nothing")));
+        }
+    }
+
+    #[tokio::test]
+    async fn an_abstention_is_neither_yes_nor_no() {
+        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
         let mut obs = screen(vec![]);
         obs.elements = None;
-        assert!(check_with(&obs, &[], &tap(1.0, 1.0)).is_ok());
+        let ctx = CriticContext { task: &task, observation: &obs, history: &[], step: 1, attempt: 1, seed: 0, label: None, recorded: None };
+        let c = RulesCritic.judge(&ctx, &Proposal::parsed("click", tap(1.0, 1.0))).await.unwrap();
+        assert_eq!(c.verdict, harness::Verdict::Abstained);
+        assert_eq!(crate::verdict::parse(&c.text), harness::Verdict::Unparseable, "cal_acc.py reads no answer in it, not a Yes");
     }
 }

@@ -83,7 +83,7 @@ fn prompt_ids_positions_and_pixels_match_transformers() {
         let diff = max_abs_diff(&ours, &r.t(case, "pixel_values"));
         eprintln!("case {case}: pixel_values max abs diff {diff:e}");
         assert!(diff < 1e-5, "case {case}: pixel_values differ by {diff}");
-        let p = preprocess::preprocess(&png, 3136, 200_704, 14, 2, 2).unwrap();
+        let p = preprocess::preprocess(&png, 3136, 200_704, 14, 2, 2, preprocess::PassOrder::default()).unwrap();
         assert_eq!(p.tokens(2), prompt.ids.iter().filter(|&&t| t == cfg.image_token_id).count());
     }
 }
@@ -177,4 +177,63 @@ fn bf16_loads_and_runs_and_bad_checkpoints_are_named() {
     candle_core::safetensors::save(&renamed, tmp.path().join("model.safetensors")).unwrap();
     let e = LocalModel::load(tmp.path(), DType::F32, &Device::Cpu).unwrap_err().to_string();
     assert!(e.contains("tokenizer.json"), "{e}");
+}
+
+/// The synthetic image `scripts/qwen25vl_fixture.py` builds (`synthetic`), pixel for pixel.
+fn synthetic_png(w: u32, h: u32, rgba: bool) -> Vec<u8> {
+    let channels = if rgba { 4 } else { 3 };
+    let mut px = Vec::with_capacity((w * h) as usize * channels);
+    for y in 0..u64::from(h) {
+        for x in 0..u64::from(w) {
+            for c in 0..3u64 {
+                let v = (x * (7 + 4 * c) + y * (13 + 2 * c) + ((x * y) >> (2 + c))) ^ (x >> 3) ^ (y << 1);
+                px.push((v & 255) as u8);
+            }
+            if rgba {
+                px.push(((x * 3 + y * 5) & 255) as u8);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    let color = if rgba { image::ExtendedColorType::Rgba8 } else { image::ExtendedColorType::Rgb8 };
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut out), &px, w, h, color).unwrap();
+    out
+}
+
+/// Every resize direction — both sides growing, both shrinking, one growing while the other
+/// shrinks — and real screen sizes at OS-Oracle's bounds give exactly the 8-bit image the HF
+/// processor resampled (recovered from its pixel_values; `resize_reference.json`).
+#[test]
+fn resampling_matches_the_processor_in_every_direction() {
+    let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir().join("resize_reference.json")).unwrap()).unwrap();
+    let cases = reference["cases"].as_array().unwrap();
+    assert!(cases.len() >= 10);
+    let mut directions = std::collections::BTreeSet::new();
+    for c in cases {
+        let (w, h) = (c["width"].as_u64().unwrap() as u32, c["height"].as_u64().unwrap() as u32);
+        let (lo, hi) = (c["min_pixels"].as_u64().unwrap(), c["max_pixels"].as_u64().unwrap());
+        let png = synthetic_png(w, h, c["rgba"].as_bool().unwrap());
+        let (rgb, size) = preprocess::resized_rgb(&png, lo, hi, 28, preprocess::PassOrder::Pillow13).unwrap();
+        let want = [c["resized"][0].as_u64().unwrap() as u32, c["resized"][1].as_u64().unwrap() as u32];
+        assert_eq!([size.width, size.height], want, "{w}x{h}: the smart-resized size");
+        assert_eq!(harness::observation::hex_sha256(&rgb), c["sha256"].as_str().unwrap(), "{w}x{h} -> {want:?}: resampled bytes differ from the processor's");
+        directions.insert((size.width.cmp(&w), size.height.cmp(&h)));
+    }
+    use std::cmp::Ordering::{Greater, Less};
+    for d in [(Greater, Greater), (Less, Less), (Greater, Less), (Less, Greater)] {
+        assert!(directions.contains(&d), "no case resizes {d:?}");
+    }
+    eprintln!("resampling matched Pillow {} on {} cases", reference["pillow"], cases.len());
+}
+
+#[test]
+fn pillow_12_runs_the_horizontal_pass_first_where_13_does_not() {
+    let png = synthetic_png(216, 480, false);
+    let (a, _) = preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow13).unwrap();
+    let (b, _) = preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow12).unwrap();
+    assert_ne!(a, b, "the pass order changes the 8-bit rounding on a mixed resize");
+    let max = a.iter().zip(&b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
+    assert!(max > 0);
+    let png = synthetic_png(600, 450, false);
+    assert_eq!(preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow13).unwrap(), preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow12).unwrap(), "both shrink: the same order");
 }

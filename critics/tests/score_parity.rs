@@ -95,3 +95,37 @@ fn line_numbers_stay_right_across_read_chunks() {
     assert_eq!(r.skipped[0].line, 100_000);
     assert_eq!(r.pooled.overall.total_with_gold, 119_999);
 }
+
+/// `cal_acc.py` walks directories with `os.walk`, in the order the file system lists entries; the
+/// invalid outputs it prints follow that order. Checked against python3's own `os.walk` on a tree
+/// whose files were created out of sorted order (python3 is in CI; elsewhere the test skips, loudly).
+#[test]
+fn directories_are_walked_in_os_walk_order() {
+    let python = std::process::Command::new("python3").arg("--version").output();
+    if python.is_err() {
+        assert!(std::env::var_os("CI").is_none(), "python3 is required under CI");
+        eprintln!("SKIPPED: python3 not found; os.walk order not checked");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("outputs");
+    let names = ["m.jsonl", "z/q.jsonl", "a.jsonl", "k/x/late.jsonl", "z/b.jsonl", "c.txt", "b.jsonl", "k/e.jsonl", "y.jsonl", "d/j.jsonl"];
+    for (i, n) in names.iter().enumerate() {
+        let p = root.join(n);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        let row = serde_json::json!({"domain": "mobile", "pred_label": i % 2 == 0, "critic_output": format!("no verdict in {n}")});
+        std::fs::write(&p, format!("{row}\n")).unwrap();
+    }
+    let script = "import os, sys\nfor r, _d, fs in os.walk(sys.argv[1]):\n    for f in fs:\n        if f.endswith('.jsonl'): print(os.path.join(r, f))";
+    let out = std::process::Command::new("python3").args(["-c", script, root.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let want: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(str::to_string).collect();
+    assert_eq!(want.len(), 9);
+    let got: Vec<String> = collect_paths(&[root.to_string_lossy().into_owned()]).unwrap().iter().map(|p| p.to_string_lossy().into_owned()).collect();
+    assert_eq!(got, want, "os.walk's order");
+    // And the invalid outputs print in that order.
+    let report = score(&collect_paths(&[root.to_string_lossy().into_owned()]).unwrap(), &ScoreOptions { bootstrap: 0, ..ScoreOptions::default() }).unwrap();
+    let printed: Vec<String> = render_cal_acc(&report).lines().take_while(|l| l.starts_with("no verdict in ")).map(|l| l.trim_start_matches("no verdict in ").to_string()).collect();
+    let walked: Vec<String> = want.iter().map(|p| Path::new(p).strip_prefix(&root).unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(printed, walked);
+}

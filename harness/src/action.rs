@@ -463,18 +463,16 @@ impl Action {
     /// Read an action string as upstream tools do: JSON, or a Python-literal dict, optionally wrapped
     /// in `<tool_call>...</tool_call>`, with the dangling `"` or `;` some logs carry at either end.
     pub fn parse(input: &str) -> Result<Action, ActionParseError> {
-        let mut s = input.trim();
-        if let Some(start) = s.find("<tool_call>") {
-            s = &s[start + "<tool_call>".len()..];
-            if let Some(end) = s.find("</tool_call>") {
-                s = &s[..end];
-            }
-        }
-        let s = s.trim().trim_matches(|c| c == ';' || c == '"').trim();
-        let value = match serde_json::from_str::<Value>(s) {
+        // The whole string first: a `<tool_call>` inside a typed text is text, not a wrapper.
+        let value = match literal_value(input) {
             Ok(v) => v,
-            Err(json_err) => pyliteral::parse(s)
-                .map_err(|py_err| ActionParseError::Syntax(format!("json: {json_err}; python: {py_err}")))?,
+            Err(e) => match input.find("<tool_call>") {
+                Some(start) => {
+                    let inner = &input[start + "<tool_call>".len()..];
+                    literal_value(inner.find("</tool_call>").map_or(inner, |end| &inner[..end]))?
+                }
+                None => return Err(e),
+            },
         };
         Action::from_value(&value)
     }
@@ -669,6 +667,15 @@ pub fn tool_definition(space: ActionSpace, resolution: Size) -> Value {
     serde_json::from_str(&tool_spec(space, resolution)).unwrap_or(Value::Null)
 }
 
+/// A JSON or Python-literal value, without the dangling `"` or `;` some logs carry at either end.
+fn literal_value(s: &str) -> Result<Value, ActionParseError> {
+    let s = s.trim().trim_matches(|c| c == ';' || c == '"').trim();
+    match serde_json::from_str::<Value>(s) {
+        Ok(v) => Ok(v),
+        Err(json_err) => pyliteral::parse(s).map_err(|py_err| ActionParseError::Syntax(format!("json: {json_err}; python: {py_err}"))),
+    }
+}
+
 struct Args<'a>(&'a Map<String, Value>);
 
 impl Args<'_> {
@@ -683,14 +690,14 @@ impl Args<'_> {
     fn opt_number(&self, k: &str) -> Result<Option<f64>, ActionParseError> {
         match self.0.get(k) {
             None | Some(Value::Null) => Ok(None),
-            Some(v) => number_of(v).map(Some).ok_or_else(|| field_err(&format!("arguments.{k}"), "not a number")),
+            Some(v) => number_of(v).map(Some).map_err(|m| field_err(&format!("arguments.{k}"), m)),
         }
     }
 
     fn opt_point(&self, k: &str) -> Result<Option<Point>, ActionParseError> {
         match self.0.get(k) {
             None | Some(Value::Null) => Ok(None),
-            Some(v) => point_of(v).map(Some).ok_or_else(|| field_err(&format!("arguments.{k}"), "expected [x, y] numbers")),
+            Some(v) => point_of(v).map(Some).map_err(|m| field_err(&format!("arguments.{k}"), m)),
         }
     }
 
@@ -721,20 +728,32 @@ impl Args<'_> {
     }
 }
 
-fn number_of(v: &Value) -> Option<f64> {
-    match v {
-        Value::Number(n) => n.as_f64(),
-        Value::String(s) => s.trim().parse().ok(),
-        _ => None,
+/// The largest magnitude an action's number may have: far beyond any screen, scroll or wait, and
+/// well inside what JSON round-trips exactly.
+pub const MAX_ACTION_NUMBER: f64 = 1e9;
+
+/// A number argument (models also write them as strings). NaN and infinities — which JSON cannot
+/// hold, so they would reach the journal as `null` — and absurd magnitudes are refused.
+fn number_of(v: &Value) -> Result<f64, &'static str> {
+    let x = match v {
+        Value::Number(n) => n.as_f64().ok_or("not a number")?,
+        Value::String(s) => s.trim().parse::<f64>().map_err(|_| "not a number")?,
+        _ => return Err("not a number"),
+    };
+    if !x.is_finite() {
+        return Err("not a finite number");
     }
+    if x.abs() > MAX_ACTION_NUMBER {
+        return Err("a number beyond any screen (|x| > 1e9)");
+    }
+    Ok(x)
 }
 
-fn point_of(v: &Value) -> Option<Point> {
-    let items = v.as_array()?;
-    if items.len() != 2 {
-        return None;
+fn point_of(v: &Value) -> Result<Point, &'static str> {
+    match v.as_array().map(Vec::as_slice) {
+        Some([x, y]) => Ok(Point::new(number_of(x)?, number_of(y)?)),
+        _ => Err("expected [x, y] numbers"),
     }
-    Some(Point::new(number_of(&items[0])?, number_of(&items[1])?))
 }
 
 /// A number as JSON: an integer when it is integral (`[462, 1030]`, not `[462.0, 1030.0]`).
@@ -846,6 +865,24 @@ mod tests {
         ] {
             assert_eq!(Action::parse(s).unwrap(), want, "{s}");
         }
+    }
+
+    #[test]
+    fn non_finite_and_absurd_numbers_are_refused() {
+        for bad in [
+            r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": ["nan", 5]}}"#,
+            r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [1, "inf"]}}"#,
+            r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [1e400, 1]}}"#,
+            r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [1e12, 1]}}"#,
+            r#"{"name": "computer_use", "arguments": {"action": "scroll", "pixels": "-infinity"}}"#,
+            r#"{"name": "mobile_use", "arguments": {"action": "wait", "time": "NaN"}}"#,
+        ] {
+            let e = Action::parse(bad).expect_err(bad);
+            // 1e400 is refused by the JSON and Python readers themselves; the rest name the field.
+            assert!(e.to_string().contains("arguments.") || bad.contains("1e400"), "{bad}: {e}");
+        }
+        let ok = Action::parse(r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": ["12.5", 7]}}"#).unwrap();
+        assert_eq!(ok.point(), Some(Point::new(12.5, 7.0)));
     }
 
     #[test]

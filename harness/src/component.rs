@@ -72,25 +72,96 @@ impl fmt::Display for ErrorClass {
     }
 }
 
-/// An error from an environment, an agent or a critic.
-#[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize, Deserialize)]
-#[error("{class}: {message}")]
-pub struct ComponentError {
-    /// How to treat it.
+/// What went wrong on one try of a call, as the client saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// HTTP 429.
+    RateLimited,
+    /// HTTP 5xx.
+    ServerError,
+    /// The connection could not be made, or broke (reset, closed early).
+    Connection,
+    /// No answer, or no complete body, within the timeout.
+    Timeout,
+    /// A JSON answer that does not parse (cut short, garbled).
+    MalformedJson,
+    /// A success status with a body that is not JSON (a gateway's HTML page).
+    NotJson,
+    /// Any other failure.
+    Other,
+}
+
+impl FaultKind {
+    /// The snake_case name used in reports and JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::RateLimited => "rate_limited",
+            FaultKind::ServerError => "server_error",
+            FaultKind::Connection => "connection",
+            FaultKind::Timeout => "timeout",
+            FaultKind::MalformedJson => "malformed_json",
+            FaultKind::NotJson => "not_json",
+            FaultKind::Other => "other",
+        }
+    }
+}
+
+/// One failed try of a call. Calls that were retried keep every failed try, so the journal shows
+/// what a run went through even when the call succeeded in the end.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CallFault {
+    /// What kind of failure.
+    pub kind: FaultKind,
+    /// How the client treated it.
     pub class: ErrorClass,
     /// What happened, without secrets.
     pub message: String,
 }
 
+/// An error from an environment, an agent or a critic. It prints as its message, after the class
+/// for the retried kinds (`transient error: …`); a fatal one prints the message alone, since
+/// whoever reports it says "error" already.
+#[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize, Deserialize)]
+#[error("{}", self.display())]
+pub struct ComponentError {
+    /// How to treat it.
+    pub class: ErrorClass,
+    /// What happened, without secrets.
+    pub message: String,
+    /// For a call that was tried more than once: every failed try, oldest first (the last is the
+    /// one `message` describes).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<CallFault>,
+}
+
 impl ComponentError {
+    /// An error of `class`.
+    pub fn new(class: ErrorClass, message: impl Into<String>) -> Self {
+        ComponentError { class, message: message.into(), faults: Vec::new() }
+    }
+
     /// A fatal error.
     pub fn fatal(message: impl Into<String>) -> Self {
-        ComponentError { class: ErrorClass::Fatal, message: message.into() }
+        ComponentError::new(ErrorClass::Fatal, message)
     }
 
     /// A transient error.
     pub fn transient(message: impl Into<String>) -> Self {
-        ComponentError { class: ErrorClass::Transient, message: message.into() }
+        ComponentError::new(ErrorClass::Transient, message)
+    }
+
+    fn display(&self) -> String {
+        match self.class {
+            ErrorClass::Fatal => self.message.clone(),
+            c => format!("{c}: {}", self.message),
+        }
+    }
+
+    /// The same error with the failed tries that led to it.
+    pub fn with_faults(mut self, faults: Vec<CallFault>) -> Self {
+        self.faults = faults;
+        self
     }
 }
 

@@ -19,7 +19,8 @@
 //!   calls, `plotters` only for the viewer's plots): environments, agents, critics and the CLI live
 //!   in their own crates and depend on this one, never the reverse.
 //! - Let ground truth leak: step labels reach only critics that declare
-//!   [`Privilege::StepLabels`], expert hints only agents that declare [`Privilege::ExpertPolicy`].
+//!   [`Privilege::StepLabels`], expert hints only agents that declare [`Privilege::ExpertPolicy`],
+//!   and both only through [`privilege`], the one gate every driver uses.
 //! - Read secrets from the environment or write them anywhere.
 //!
 //! # Feature flags
@@ -34,6 +35,7 @@ pub mod jsonl;
 pub mod model;
 pub mod observation;
 pub mod precritic;
+pub mod privilege;
 pub mod pyliteral;
 pub mod record;
 pub mod recorded;
@@ -49,11 +51,12 @@ pub mod traits;
 pub mod viewer;
 
 pub use action::{Action, ActionParseError, ActionSpace, ComputerAction, MobileAction, SystemButton, TerminateStatus};
-pub use component::{ComponentError, ComponentInfo, ErrorClass, Privilege, TaskInfo};
+pub use component::{CallFault, ComponentError, ComponentInfo, ErrorClass, FaultKind, Privilege, TaskInfo};
 pub use error::Error;
 pub use geometry::{smart_resize, CoordinateSpace, Point, Rect, ResizeParams, Size};
 pub use observation::{Observation, Platform, Screenshot, ScreenshotRef, ScrollState, UiElement};
-pub use precritic::{run_episode, AllRejectedPolicy, EpisodeObserver, LoopConfig, UnparseableVerdictPolicy};
+pub use precritic::{run_episode, AllRejectedPolicy, CriticErrorPolicy, EpisodeObserver, LoopConfig, UnparseableVerdictPolicy};
+pub use rng::{AttemptCoordinates, SeedScheme};
 pub use record::{
     Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict,
 };

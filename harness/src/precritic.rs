@@ -26,10 +26,11 @@ use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
 
 use crate::action::Action;
-use crate::component::{ComponentError, Privilege, TaskInfo};
+use crate::component::{ComponentError, TaskInfo};
 use crate::observation::{Observation, ScreenshotRef};
-use crate::record::{Attempt, Decision, Proposal, StepOutcome, StopReason, Usage, Verdict};
-use crate::rng::derive_seed;
+use crate::record::{Attempt, Critique, Decision, Proposal, StepOutcome, StopReason, Usage, Verdict};
+use crate::privilege;
+use crate::rng::{AttemptCoordinates, SeedScheme};
 use crate::traits::{Agent, AgentContext, Critic, CriticContext, Environment, Feedback, HistoryEntry};
 
 /// What to execute when every attempt of a step was rejected.
@@ -56,6 +57,19 @@ pub enum UnparseableVerdictPolicy {
     Reject,
 }
 
+/// What a critic call that failed for good (after its retries) means.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticErrorPolicy {
+    /// The episode errors; a re-run of the command retries it.
+    #[default]
+    Error,
+    /// Record the failure on the attempt and execute the proposal, as without a critic.
+    Accept,
+    /// Record the failure on the attempt and regenerate, as after a No.
+    Reject,
+}
+
 /// Settings of the loop that every cell of a run shares.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LoopConfig {
@@ -69,6 +83,12 @@ pub struct LoopConfig {
     pub unparseable_verdict: UnparseableVerdictPolicy,
     /// Pause after each executed action (OSWorld's `sleep_after_execution`), in milliseconds.
     pub sleep_after_action_ms: u64,
+    /// What a failed critic call means.
+    #[serde(default)]
+    pub on_critic_error: CriticErrorPolicy,
+    /// How attempts are seeded. Run directories made before the field keep their old scheme.
+    #[serde(default = "SeedScheme::legacy")]
+    pub seed_scheme: SeedScheme,
 }
 
 impl Default for LoopConfig {
@@ -79,6 +99,8 @@ impl Default for LoopConfig {
             all_rejected: AllRejectedPolicy::ExecuteLast,
             unparseable_verdict: UnparseableVerdictPolicy::Accept,
             sleep_after_action_ms: 0,
+            on_critic_error: CriticErrorPolicy::Error,
+            seed_scheme: SeedScheme::default(),
         }
     }
 }
@@ -178,8 +200,6 @@ pub struct EpisodeSetup<'a> {
     pub seed: u64,
     /// Loop settings.
     pub config: &'a LoopConfig,
-    /// Labels the per-attempt seeds so different cells draw differently.
-    pub seed_label: &'a str,
 }
 
 /// Run one episode of `task` through the pre-critic loop.
@@ -190,10 +210,10 @@ pub async fn run_episode(
     setup: EpisodeSetup<'_>,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeSummary, EpisodeError> {
-    let EpisodeSetup { task, seed, config, seed_label } = setup;
+    let EpisodeSetup { task, seed, config } = setup;
     let fail = |role, step, error| EpisodeError { role, step, error };
-    let agent_privileged = agent.info().privilege == Privilege::ExpertPolicy;
-    let critic_privileged = critic.info().privilege == Privilege::StepLabels;
+    let (agent_info, critic_info) = (agent.info(), critic.info());
+    let agent_reads_hints = privilege::reads_expert_hints(&agent_info);
     let max_attempts = config.max_attempts.max(1);
     let budget = config.step_budget(task);
 
@@ -204,24 +224,20 @@ pub async fn run_episode(
     let mut critic_usage = Usage::default();
     let mut stop_reason = StopReason::MaxSteps;
     let mut executed_steps = 0;
-    let seed_text = seed.to_string();
 
     for step in 1..=budget {
         observer.observation(step, &obs).await.map_err(|e| fail(FailedRole::Journal, step, e))?;
-        let hint = if agent_privileged { env.expert_hint() } else { None };
+        let hint = if agent_reads_hints { env.expert_hint() } else { None };
         let mut attempts: Vec<Attempt> = Vec::with_capacity(max_attempts);
         let mut feedback: Vec<Feedback> = Vec::new();
         let mut accepted: Option<usize> = None;
 
         for attempt_no in 1..=max_attempts {
-            // Agent and critic draw from different streams, both fixed by (cell, step, attempt):
+            // Agent and critic draw from different streams, both fixed by where the attempt sits:
             // the same cell replays identically, and critics of one (task, seed) see the same
-            // first proposals as long as the trajectories agree (common random numbers).
-            let step_text = step.to_string();
-            let attempt_text = attempt_no.to_string();
-            let parts = [seed_label, task.id.as_str(), seed_text.as_str(), step_text.as_str(), attempt_text.as_str()];
-            let agent_seed = derive_seed(&[&["agent"][..], &parts[..]].concat());
-            let critic_seed = derive_seed(&[&["critic"][..], &parts[..]].concat());
+            // proposals as long as the trajectories agree (common random numbers).
+            let at = AttemptCoordinates { agent: &agent_info.spec, critic: &critic_info.spec, task: &task.id, seed, step, attempt: attempt_no };
+            let (agent_seed, critic_seed) = (at.agent_seed(config.seed_scheme), at.critic_seed());
             let ctx = AgentContext {
                 task,
                 observation: &obs,
@@ -261,29 +277,48 @@ pub async fn run_episode(
                         step,
                         attempt: attempt_no,
                         seed: critic_seed,
-                        label: if critic_privileged { label.as_ref() } else { None },
+                        label: privilege::step_label_for(&critic_info, label.as_ref()),
                         recorded: None,
                     };
-                    let critique = match critic.judge(&cctx, &proposal).await {
-                        Ok(c) => c,
-                        Err(e) => {
-                            let failed = Attempt { attempt: attempt_no, proposal, critique: None, decision: Decision::Errored, label, error: Some(e.clone()) };
-                            observer.attempt(step, &failed).await.map_err(|je| fail(FailedRole::Journal, step, je))?;
-                            return Err(fail(FailedRole::Critic, step, e));
+                    match critic.judge(&cctx, &proposal).await {
+                        Ok(critique) => {
+                            critic_usage += critique.usage;
+                            let decision = match (critique.verdict, config.unparseable_verdict) {
+                                // An abstaining critic does not object: the proposal executes.
+                                (Verdict::Yes | Verdict::Abstained, _) | (Verdict::Unparseable, UnparseableVerdictPolicy::Accept) => Decision::Accepted,
+                                (Verdict::No, _) | (Verdict::Unparseable, UnparseableVerdictPolicy::Reject) => Decision::Rejected,
+                            };
+                            Attempt { attempt: attempt_no, proposal, critique: Some(critique), decision, label, error: None }
                         }
-                    };
-                    critic_usage += critique.usage;
-                    let decision = match (critique.verdict, config.unparseable_verdict) {
-                        (Verdict::Yes, _) | (Verdict::Unparseable, UnparseableVerdictPolicy::Accept) => Decision::Accepted,
-                        (Verdict::No, _) | (Verdict::Unparseable, UnparseableVerdictPolicy::Reject) => Decision::Rejected,
-                    };
-                    Attempt { attempt: attempt_no, proposal, critique: Some(critique), decision, label, error: None }
+                        Err(e) => {
+                            let decision = match config.on_critic_error {
+                                CriticErrorPolicy::Error => Decision::Errored,
+                                CriticErrorPolicy::Accept => Decision::Accepted,
+                                CriticErrorPolicy::Reject => Decision::Rejected,
+                            };
+                            let failed = Attempt { attempt: attempt_no, proposal, critique: None, decision, label, error: Some(e.clone()) };
+                            if decision == Decision::Errored {
+                                observer.attempt(step, &failed).await.map_err(|je| fail(FailedRole::Journal, step, je))?;
+                                return Err(fail(FailedRole::Critic, step, e));
+                            }
+                            tracing::warn!(step, attempt = attempt_no, "the critic failed ({e}); going on as {decision:?} (--on-critic-error)");
+                            failed
+                        }
+                    }
                 }
             };
             observer.attempt(step, &record).await.map_err(|e| fail(FailedRole::Journal, step, e))?;
             let is_accepted = record.decision == Decision::Accepted;
             if !is_accepted {
-                feedback.push(Feedback { proposal: record.proposal.clone(), critique: record.critique.clone() });
+                // A proposal rejected because the critic failed (`--on-critic-error reject`) is
+                // fed back with that reason, not as an unparseable one.
+                let critique = match (&record.critique, &record.error) {
+                    (None, Some(_)) if record.proposal.action.is_some() => {
+                        Some(Critique::new("The critic could not judge this proposal (its call failed), so it was not accepted.", Verdict::No))
+                    }
+                    (c, _) => c.clone(),
+                };
+                feedback.push(Feedback { proposal: record.proposal.clone(), critique });
             }
             attempts.push(record);
             if is_accepted {

@@ -10,6 +10,7 @@ use std::ops::AddAssign;
 use serde::{Deserialize, Serialize};
 
 use crate::action::Action;
+use crate::component::CallFault;
 
 /// Tokens, calls, time and money spent by one component on one call or summed over many.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -69,17 +70,20 @@ pub struct Proposal {
     /// What producing it cost.
     #[serde(default)]
     pub usage: Usage,
+    /// Failed tries of the model call before the one that produced it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<CallFault>,
 }
 
 impl Proposal {
     /// A proposal that parsed into `action`.
     pub fn parsed(raw: impl Into<String>, action: Action) -> Self {
-        Proposal { raw: raw.into(), action: Some(action), parse_error: None, thought: None, usage: Usage::default() }
+        Proposal { raw: raw.into(), action: Some(action), parse_error: None, thought: None, usage: Usage::default(), faults: Vec::new() }
     }
 
     /// A proposal whose raw output could not be parsed.
     pub fn unparseable(raw: impl Into<String>, error: impl Into<String>) -> Self {
-        Proposal { raw: raw.into(), action: None, parse_error: Some(error.into()), thought: None, usage: Usage::default() }
+        Proposal { raw: raw.into(), action: None, parse_error: Some(error.into()), thought: None, usage: Usage::default(), faults: Vec::new() }
     }
 }
 
@@ -93,6 +97,10 @@ pub enum Verdict {
     No,
     /// The critique carries no verdict the parser can read.
     Unparseable,
+    /// The critic had nothing to judge by (a rule critic on a screen without a UI tree) and says
+    /// so: neither a Yes nor a No. The proposal executes, as without a critic; composites skip the
+    /// member and reports count abstentions apart. Never read from a model's text.
+    Abstained,
 }
 
 impl fmt::Display for Verdict {
@@ -101,6 +109,7 @@ impl fmt::Display for Verdict {
             Verdict::Yes => "Yes",
             Verdict::No => "No",
             Verdict::Unparseable => "Unparseable",
+            Verdict::Abstained => "Abstained",
         })
     }
 }
@@ -118,6 +127,9 @@ pub struct Critique {
     /// What the judgement cost.
     #[serde(default)]
     pub usage: Usage,
+    /// Failed tries of the model calls before the ones that produced it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<CallFault>,
 }
 
 /// The closing line the paper's unified prompt asks every critique to end with.
@@ -133,7 +145,18 @@ impl Critique {
         } else {
             format!("{body}\n{VERIFICATION_QUESTION} {answer}")
         };
-        Critique { text, verdict: if yes { Verdict::Yes } else { Verdict::No }, p_yes: None, usage: Usage::default() }
+        Critique::new(text, if yes { Verdict::Yes } else { Verdict::No })
+    }
+
+    /// A critique with `text` and `verdict`, nothing spent.
+    pub fn new(text: impl Into<String>, verdict: Verdict) -> Self {
+        Critique { text: text.into(), verdict, p_yes: None, usage: Usage::default(), faults: Vec::new() }
+    }
+
+    /// A critique that abstains, saying why. It carries no verification line, so a reader that
+    /// parses the text as `cal_acc.py` does counts it as giving no answer, never as a Yes.
+    pub fn abstention(why: impl Into<String>) -> Self {
+        Critique::new(why, Verdict::Abstained)
     }
 }
 
@@ -239,7 +262,9 @@ pub enum Decision {
     Rejected,
     /// The proposal had no parseable action, so nobody judged it.
     Unparseable,
-    /// The agent's or the critic's call failed (after its retries); the episode errors.
+    /// The agent's or the critic's call failed (after its retries) and the episode errors. Under
+    /// `--on-critic-error accept|reject` a failed critic call is `Accepted` or `Rejected` instead,
+    /// with the failure in [`Attempt::error`].
     Errored,
 }
 
@@ -258,9 +283,20 @@ pub struct Attempt {
     /// The environment's privileged label for the proposed action, where it has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub label: Option<StepLabel>,
-    /// The failed call, for `Decision::Errored` attempts.
+    /// The failed call: for `Decision::Errored` attempts, and for attempts whose critic failed
+    /// under a policy that goes on.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<crate::component::ComponentError>,
+}
+
+impl Attempt {
+    /// Every failed try of a model call this attempt went through: the agent's, the critic's, and
+    /// those of a call that failed for good.
+    pub fn faults(&self) -> impl Iterator<Item = &CallFault> {
+        let critique = self.critique.iter().flat_map(|c| c.faults.iter());
+        let error = self.error.iter().flat_map(|e| e.faults.iter());
+        self.proposal.faults.iter().chain(critique).chain(error)
+    }
 }
 
 /// Why a step executed what it executed.

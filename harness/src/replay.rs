@@ -22,14 +22,15 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::Semaphore;
 use tokio::task::JoinSet;
 
-use crate::component::{ComponentError, Privilege};
+use crate::component::ComponentError;
+use crate::privilege;
 use crate::error::Error;
 use crate::journal::CellKey;
 use crate::jsonl::AppendLog;
 use crate::record::{Decision, ErrorType, StepLabel, Usage, Verdict};
 use crate::recorded::{finished_episodes, RecordedEpisode};
 use crate::report::OnlineConfusion;
-use crate::rng::derive_seed;
+use crate::rng::AttemptCoordinates;
 use crate::rundir::{Manifest, RunDir, SceneRenderers};
 use crate::traits::{Critic, CriticContext};
 
@@ -124,6 +125,9 @@ pub struct ReplaySummary {
     pub failed: u64,
     /// Its verdicts that could not be read.
     pub unparseable: u64,
+    /// Attempts where it abstained (left out of the confusion against labels).
+    #[serde(default)]
+    pub abstained: u64,
     /// Its confusion against the step labels over every judged attempt (rejected vs labelled a
     /// mistake), where there are labels.
     pub against_labels: Option<OnlineConfusion>,
@@ -239,16 +243,15 @@ async fn judge_attempt(
     let observation = ep.observation(st, dir, renderers)?;
     let history = ep.history_before(st.step, dir, renderers)?;
     // The seed the loop would have drawn had this critic been in the cell.
-    let seed_label = format!("{}|{}", ep.cell.agent, info.spec);
-    let parts = ["critic", seed_label.as_str(), ep.task.id.as_str(), &ep.cell.seed.to_string(), &st.step.to_string(), &attempt.attempt.to_string()];
+    let at = AttemptCoordinates { agent: &ep.cell.agent, critic: &info.spec, task: &ep.task.id, seed: ep.cell.seed, step: st.step, attempt: attempt.attempt };
     let ctx = CriticContext {
         task: &ep.task,
         observation: &observation,
         history: &history,
         step: st.step,
         attempt: attempt.attempt,
-        seed: derive_seed(&parts),
-        label: if info.privilege == Privilege::StepLabels { attempt.label.as_ref() } else { None },
+        seed: at.critic_seed(),
+        label: privilege::step_label_for(&info, attempt.label.as_ref()),
         recorded: None,
     };
     let outcome = critic.judge(&ctx, &attempt.proposal).await;
@@ -310,11 +313,16 @@ pub fn summarise(critic: &str, records: &[ReplayRecord], manifest: &Manifest, ou
         .iter()
         .map(|c| (Versus::new(&c.spec), Vec::new(), Vec::new()))
         .collect();
-    let mut unparseable = 0;
+    let (mut unparseable, mut abstained) = (0, 0);
     for r in last.values() {
         let verdict = r.verdict.unwrap_or(Verdict::Unparseable);
-        if verdict == Verdict::Unparseable {
-            unparseable += 1;
+        match verdict {
+            Verdict::Unparseable => unparseable += 1,
+            Verdict::Abstained => {
+                abstained += 1;
+                continue;
+            }
+            Verdict::Yes | Verdict::No => {}
         }
         let rejects = verdict == Verdict::No;
         let originally_rejected = r.original_decision == Decision::Rejected;
@@ -347,7 +355,7 @@ pub fn summarise(critic: &str, records: &[ReplayRecord], manifest: &Manifest, ou
             v
         })
         .collect();
-    ReplaySummary { critic: critic.to_string(), judged: last.len() as u64, failed, unparseable, against_labels: OnlineConfusion::from_labels(all), versus, output }
+    ReplaySummary { critic: critic.to_string(), judged: last.len() as u64, failed, unparseable, abstained, against_labels: OnlineConfusion::from_labels(all), versus, output }
 }
 
 /// The summary as a table for the terminal.
@@ -355,7 +363,11 @@ pub fn render_summary(s: &ReplaySummary) -> String {
     use std::fmt::Write;
     let pct = |x: f64| format!("{:.1}%", x * 100.0);
     let mut out = String::new();
-    let _ = writeln!(out, "replayed `{}` on {} recorded proposals ({} failed, {} unreadable verdicts)", s.critic, s.judged, s.failed, s.unparseable);
+    let _ = writeln!(
+        out,
+        "replayed `{}` on {} recorded proposals ({} failed, {} unreadable verdicts, {} abstentions)",
+        s.critic, s.judged, s.failed, s.unparseable, s.abstained
+    );
     let _ = writeln!(out, "(a counterfactual on the recorded proposals: a live run with this critic would have seen other proposals)");
     if let Some(c) = &s.against_labels {
         let _ = writeln!(out, "\nagainst the step labels (rejected vs labelled a mistake): TP={} FP={} TN={} FN={}  precision {}  recall {}  F1 {}", c.confusion.tp, c.confusion.fp, c.confusion.tn, c.confusion.fn_, pct(c.precision), pct(c.recall), pct(c.f1));

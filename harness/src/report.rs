@@ -62,6 +62,10 @@ pub struct RunSummary {
     pub retried: usize,
     /// Usage of every try ever made.
     pub spent: RoleUsage,
+    /// Failed tries of model calls over every try, by kind (`rate_limited`, `server_error`, …):
+    /// what the run went through, including calls that succeeded in the end.
+    #[serde(default)]
+    pub faults: BTreeMap<String, u64>,
 }
 
 /// The paired comparison of a group with its baseline.
@@ -164,8 +168,16 @@ pub struct GroupReport {
     pub attempts: u64,
     /// Attempts / decided steps.
     pub attempts_per_step: f64,
-    /// Attempts the critic judged.
+    /// Attempts the critic judged (a Yes, a No, or an unreadable verdict).
     pub judged: u64,
+    /// Attempts where the critic abstained (it had nothing to judge by); counted apart from
+    /// `judged` and left out of the confusion against labels.
+    #[serde(default)]
+    pub abstained: u64,
+    /// Attempts whose critic call failed for good and that went on under `--on-critic-error
+    /// accept|reject`; counted apart from `judged`.
+    #[serde(default)]
+    pub critic_failures: u64,
     /// Judged attempts rejected.
     pub rejected: u64,
     /// Rejected / judged.
@@ -252,6 +264,9 @@ struct TryAgg {
     retried_after: Option<String>,
     attempts: u64,
     judged: u64,
+    abstained: u64,
+    critic_failures: u64,
+    faults: BTreeMap<String, u64>,
     rejected: u64,
     unparseable_verdicts: u64,
     unparseable_proposals: u64,
@@ -281,9 +296,20 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             Event::Attempt { attempt, .. } => {
                 agg.attempts += 1;
                 agg.usage.agent += attempt.proposal.usage;
+                for f in attempt.faults() {
+                    *agg.faults.entry(f.kind.name().to_string()).or_default() += 1;
+                }
+                let abstained = attempt.critique.as_ref().is_some_and(|c| c.verdict == Verdict::Abstained);
                 match attempt.decision {
                     Decision::Unparseable => agg.unparseable_proposals += 1,
                     Decision::Errored => {}
+                    _ if attempt.critique.is_none() && attempt.error.is_some() => agg.critic_failures += 1,
+                    _ if abstained => {
+                        agg.abstained += 1;
+                        if let Some(c) = &attempt.critique {
+                            agg.usage.critic += c.usage;
+                        }
+                    }
                     d => {
                         agg.judged += 1;
                         if d == Decision::Rejected {
@@ -329,9 +355,13 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         by_cell.entry(cell.clone()).or_default().push(*t);
     }
     let mut spent_total = RoleUsage::default();
+    let mut faults_total: BTreeMap<String, u64> = BTreeMap::new();
     let mut spent_by_group: BTreeMap<(String, String), RoleUsage> = BTreeMap::new();
     for ((cell, _), agg) in &tries {
         spent_total += agg.usage;
+        for (k, n) in &agg.faults {
+            *faults_total.entry(k.clone()).or_default() += n;
+        }
         *spent_by_group.entry((cell.agent.clone(), cell.critic.clone())).or_default() += agg.usage;
     }
     let mut chosen: BTreeMap<CellKey, u32> = BTreeMap::new();
@@ -428,6 +458,8 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             attempts: 0,
             attempts_per_step: 0.0,
             judged: 0,
+            abstained: 0,
+            critic_failures: 0,
             rejected: 0,
             rejection_rate: 0.0,
             unparseable_verdicts: 0,
@@ -450,6 +482,8 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             g.decided_steps += agg.decided;
             g.attempts += agg.attempts;
             g.judged += agg.judged;
+            g.abstained += agg.abstained;
+            g.critic_failures += agg.critic_failures;
             g.rejected += agg.rejected;
             g.unparseable_verdicts += agg.unparseable_verdicts;
             g.unparseable_proposals += agg.unparseable_proposals;
@@ -545,6 +579,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         tries: tries.len(),
         retried: cells.iter().filter(|c| c.retried_after.is_some()).count(),
         spent: spent_total,
+        faults: faults_total,
     };
     Report { run, groups, tasks: task_rows, cells }
 }
@@ -666,6 +701,21 @@ pub fn render_markdown(report: &Report) -> String {
             "**Privileged critics** read the environment's step labels: they are upper bounds and sanity checks, \
              not deployable critics.\n\n",
         );
+    }
+    for g in report.groups.iter().filter(|g| g.abstained + g.critic_failures > 0) {
+        let _ = writeln!(
+            s,
+            "- `{}` with `{}`: {} attempt(s) abstained (nothing to judge by, e.g. no UI tree) and {} went on after the critic's call failed; \
+             both are left out of `rejected` and of the comparison with labels.",
+            critic_label(g),
+            g.agent,
+            g.abstained,
+            g.critic_failures
+        );
+    }
+    if !r.faults.is_empty() {
+        let kinds: Vec<String> = r.faults.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        let _ = writeln!(s, "\nFailed tries of model calls (retried or given up), all tries: {}.\n", kinds.join(", "));
     }
     if report.groups.iter().any(|g| g.online.is_some()) {
         let _ = writeln!(s, "## Online critic recall by error type\n");

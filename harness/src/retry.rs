@@ -32,15 +32,30 @@ impl Backoff {
     }
 }
 
+/// The longest `Retry-After` precritic takes from a server; longer (or infinite) values are capped
+/// here, and the backoff's own ceiling then applies.
+pub const MAX_RETRY_AFTER: Duration = Duration::from_secs(3600);
+
 /// A `Retry-After` header as a duration: delay-seconds or an HTTP date.
 pub fn retry_after(headers: &reqwest::header::HeaderMap) -> Option<Duration> {
-    let v = headers.get(reqwest::header::RETRY_AFTER)?.to_str().ok()?.trim().to_string();
+    let v = headers.get(reqwest::header::RETRY_AFTER)?.to_str().ok()?;
+    parse_retry_after(v, chrono::Utc::now())
+}
+
+/// A `Retry-After` value read at `now`: seconds (RFC 9110 says an integer; fractions are taken
+/// too) or an HTTP date. Negative, NaN and unreadable values give `None`; huge and infinite ones
+/// are capped at [`MAX_RETRY_AFTER`]. Never panics, whatever the server sends.
+pub fn parse_retry_after(value: &str, now: chrono::DateTime<chrono::Utc>) -> Option<Duration> {
+    let v = value.trim();
     if let Ok(secs) = v.parse::<f64>() {
-        return (secs >= 0.0).then(|| Duration::from_secs_f64(secs));
+        if secs.is_nan() || secs < 0.0 {
+            return None;
+        }
+        return Some(if secs >= MAX_RETRY_AFTER.as_secs_f64() { MAX_RETRY_AFTER } else { Duration::from_secs_f64(secs) });
     }
-    let when = chrono::DateTime::parse_from_rfc2822(&v).ok()?;
-    let delta = when.with_timezone(&chrono::Utc) - chrono::Utc::now();
-    delta.to_std().ok().or(Some(Duration::ZERO))
+    let when = chrono::DateTime::parse_from_rfc2822(v).ok()?;
+    let delta = when.with_timezone(&chrono::Utc) - now;
+    Some(delta.to_std().map(|d| d.min(MAX_RETRY_AFTER)).unwrap_or(Duration::ZERO))
 }
 
 #[cfg(test)]
@@ -58,5 +73,19 @@ mod tests {
         let mut h = reqwest::header::HeaderMap::new();
         h.insert(reqwest::header::RETRY_AFTER, "2".parse().unwrap());
         assert_eq!(retry_after(&h), Some(Duration::from_secs(2)));
+    }
+
+    #[test]
+    fn absurd_retry_after_values_are_capped_or_ignored() {
+        let now = chrono::Utc::now();
+        for capped in ["inf", "+inf", "infinity", "1e400", "1e30", "99999999999"] {
+            assert_eq!(parse_retry_after(capped, now), Some(MAX_RETRY_AFTER), "{capped}");
+        }
+        for ignored in ["nan", "-1", "-inf", "soon", "", "1.5.2"] {
+            assert_eq!(parse_retry_after(ignored, now), None, "{ignored}");
+        }
+        assert_eq!(parse_retry_after(" 0.25 ", now), Some(Duration::from_millis(250)));
+        assert_eq!(parse_retry_after("Wed, 21 Oct 2015 07:28:00 GMT", now), Some(Duration::ZERO), "a date in the past");
+        assert_eq!(parse_retry_after("Fri, 31 Dec 9999 23:59:59 GMT", now), Some(MAX_RETRY_AFTER));
     }
 }

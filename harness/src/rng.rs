@@ -3,6 +3,7 @@
 //! Runs must be reproducible from their seeds years later, so precritic owns its generator
 //! (SplitMix64, Steele et al. 2014) and derives per-use seeds by hashing labelled parts.
 
+use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 /// Derive a 64-bit seed from labelled parts (`["cell", task, "7", ...]`). Equal parts give equal
@@ -17,6 +18,67 @@ pub fn derive_seed(parts: &[&str]) -> u64 {
     let mut b = [0u8; 8];
     b.copy_from_slice(&d[..8]);
     u64::from_le_bytes(b)
+}
+
+/// How the loop derives each attempt's seeds. Stored in the run's settings, so a run directory
+/// keeps the scheme it was made with when it is resumed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum SeedScheme {
+    /// Before 0.2: the agent's seed also hashed the critic's spec, so two critics of one
+    /// (task, seed) saw different proposals from the first step. Kept only to resume old runs.
+    AgentAndCritic,
+    /// Common random numbers: the agent's seed depends on (agent, task, seed, step, attempt) and
+    /// never on the critic, so critics of one (task, seed) judge identical proposals until their
+    /// trajectories diverge — the paired comparison's premise.
+    #[default]
+    CommonRandomNumbers,
+}
+
+impl SeedScheme {
+    /// The scheme of a run directory that predates the field.
+    pub fn legacy() -> SeedScheme {
+        SeedScheme::AgentAndCritic
+    }
+}
+
+/// Where one attempt sits: everything its seeds may depend on.
+#[derive(Debug, Clone, Copy)]
+pub struct AttemptCoordinates<'a> {
+    /// The agent's spec.
+    pub agent: &'a str,
+    /// The critic's spec.
+    pub critic: &'a str,
+    /// The task id.
+    pub task: &'a str,
+    /// The cell's seed.
+    pub seed: u64,
+    /// 1-based step.
+    pub step: usize,
+    /// 1-based attempt.
+    pub attempt: usize,
+}
+
+impl AttemptCoordinates<'_> {
+    /// The agent's seed for this attempt.
+    pub fn agent_seed(&self, scheme: SeedScheme) -> u64 {
+        let (seed, step, attempt) = (self.seed.to_string(), self.step.to_string(), self.attempt.to_string());
+        match scheme {
+            SeedScheme::CommonRandomNumbers => derive_seed(&["agent/v2", self.agent, self.task, &seed, &step, &attempt]),
+            SeedScheme::AgentAndCritic => {
+                let label = format!("{}|{}", self.agent, self.critic);
+                derive_seed(&["agent", &label, self.task, &seed, &step, &attempt])
+            }
+        }
+    }
+
+    /// The critic's seed for this attempt: it may depend on the critic (two `random:P` critics
+    /// should not draw alike), and on the agent, as the cell does.
+    pub fn critic_seed(&self) -> u64 {
+        let label = format!("{}|{}", self.agent, self.critic);
+        let (seed, step, attempt) = (self.seed.to_string(), self.step.to_string(), self.attempt.to_string());
+        derive_seed(&["critic", &label, self.task, &seed, &step, &attempt])
+    }
 }
 
 /// A small, fast, splittable generator (SplitMix64).
@@ -174,6 +236,22 @@ mod tests {
         assert_ne!(derive_seed(&["ab"]), derive_seed(&["a", "b"]));
         let mut r = Rng::new(0);
         assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
+    }
+
+    #[test]
+    fn the_agent_seed_ignores_the_critic_but_not_the_rest() {
+        let at = |critic, task, seed, step, attempt| AttemptCoordinates { agent: "scripted", critic, task, seed, step, attempt };
+        let crn = SeedScheme::CommonRandomNumbers;
+        let base = at("none", "t", 0, 1, 1);
+        assert_eq!(base.agent_seed(crn), at("rules", "t", 0, 1, 1).agent_seed(crn), "common random numbers across critics");
+        for other in [at("none", "u", 0, 1, 1), at("none", "t", 1, 1, 1), at("none", "t", 0, 2, 1), at("none", "t", 0, 1, 2)] {
+            assert_ne!(base.agent_seed(crn), other.agent_seed(crn));
+        }
+        assert_ne!(base.critic_seed(), at("rules", "t", 0, 1, 1).critic_seed(), "critics draw apart");
+        // The legacy scheme reproduces what runs before it derived, so they resume consistently.
+        let legacy = derive_seed(&["agent", "scripted|rules", "t", "0", "1", "1"]);
+        assert_eq!(at("rules", "t", 0, 1, 1).agent_seed(SeedScheme::AgentAndCritic), legacy);
+        assert_ne!(base.agent_seed(SeedScheme::AgentAndCritic), at("rules", "t", 0, 1, 1).agent_seed(SeedScheme::AgentAndCritic));
     }
 
     #[test]

@@ -212,7 +212,10 @@ impl RunDir {
                 }
             } else {
                 let manifest = dir.read_manifest()?;
-                if manifest.settings != fresh.settings {
+                // A run keeps the seed scheme it was made with (older runs resume with theirs).
+                let mut wanted = fresh.settings.clone();
+                wanted.loop_config.seed_scheme = manifest.settings.loop_config.seed_scheme;
+                if manifest.settings != wanted {
                     return Err(Error::RunDir {
                         path: path.to_path_buf(),
                         message: format!(
@@ -424,6 +427,9 @@ fn describe_settings_difference(old: &RunSettings, new: &RunSettings) -> String 
     }
     if a.unparseable_verdict != b.unparseable_verdict {
         diffs.push(format!("unparseable-verdict policy {:?} here, {:?} now", a.unparseable_verdict, b.unparseable_verdict));
+    }
+    if a.on_critic_error != b.on_critic_error {
+        diffs.push(format!("critic-error policy {:?} here, {:?} now", a.on_critic_error, b.on_critic_error));
     }
     if a.sleep_after_action_ms != b.sleep_after_action_ms {
         diffs.push(format!("sleep after action {} ms here, {} ms now", a.sleep_after_action_ms, b.sleep_after_action_ms));

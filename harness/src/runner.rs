@@ -287,7 +287,8 @@ pub async fn execute(
         agents: plan.agents.iter().map(|a| (a.info().spec, a.clone())).collect(),
         critics: plan.critics.iter().map(|c| (c.info().spec, c.clone())).collect(),
         provider: plan.environment.clone(),
-        config: plan.loop_config.clone(),
+        // The run directory's own seed scheme: a resumed older run keeps drawing as it did.
+        config: LoopConfig { seed_scheme: manifest.settings.loop_config.seed_scheme, ..plan.loop_config.clone() },
         render: plan.render_screenshots,
     });
     for (cell, try_no) in todo {
@@ -351,11 +352,10 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
         return Err(Error::Plan(format!("internal: cell {cell} names a component outside the plan")));
     };
     let mut observer = JournalObserver { journal, dir, cell: cell.clone(), try_no, render };
-    let seed_label = format!("{}|{}", cell.agent, cell.critic);
     let result = match provider.acquire().await {
         Err(error) => Err(EpisodeError { role: FailedRole::Environment, step: 0, error }),
         Ok(mut env) => {
-            let setup = EpisodeSetup { task, seed: cell.seed, config, seed_label: &seed_label };
+            let setup = EpisodeSetup { task, seed: cell.seed, config };
             let r = run_episode(env.as_mut(), agent.as_ref(), critic.as_ref(), setup, &mut observer).await;
             env.close().await;
             r

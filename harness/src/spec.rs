@@ -107,6 +107,14 @@ impl Spec {
         }
     }
 
+    /// Parameter `key` as a finite number within `range`, or `None` when absent. NaN, infinities
+    /// and values outside the range are refused with a message naming the parameter: they would
+    /// otherwise panic later (`Duration::from_secs_f64(inf)`) or mean nothing.
+    pub fn number(&self, key: &str, range: std::ops::RangeInclusive<f64>) -> Result<Option<f64>, SpecError> {
+        let Some(v) = self.param(key) else { return Ok(None) };
+        parse_number(v, range).map(Some).map_err(|m| SpecError { input: self.to_string(), message: format!("`{key}`: {m}") })
+    }
+
     /// Fail on parameters outside `allowed`, naming the first unknown one.
     pub fn expect_params(&self, allowed: &[&str]) -> Result<(), SpecError> {
         for (k, _) in &self.params {
@@ -119,6 +127,18 @@ impl Spec {
         }
         Ok(())
     }
+}
+
+/// Read a finite number within `range`.
+pub fn parse_number(v: &str, range: std::ops::RangeInclusive<f64>) -> Result<f64, String> {
+    let x: f64 = v.trim().parse().map_err(|_| format!("{v:?} is not a number"))?;
+    if !x.is_finite() {
+        return Err(format!("{v:?} is not a finite number"));
+    }
+    if !range.contains(&x) {
+        return Err(format!("{x} is outside [{}, {}]", range.start(), range.end()));
+    }
+    Ok(x)
 }
 
 /// Read a probability: a number in `[0, 1]`.

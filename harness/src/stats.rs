@@ -141,7 +141,9 @@ pub struct Confusion {
     pub fp: u64,
     /// Not flagged and negative.
     pub tn: u64,
-    /// Not flagged but positive.
+    /// Not flagged but positive. Written as `"fn"` in JSON (files from before 0.2 wrote `"fn_"`,
+    /// which is still read).
+    #[serde(rename = "fn", alias = "fn_")]
     pub fn_: u64,
 }
 
@@ -426,6 +428,9 @@ mod tests {
     #[test]
     fn confusion_rates() {
         let c = Confusion { tp: 8, fp: 2, tn: 5, fn_: 5 };
+        assert_eq!(serde_json::to_string(&c).unwrap(), r#"{"tp":8,"fp":2,"tn":5,"fn":5}"#, "the JSON keys are an interface");
+        let old: Confusion = serde_json::from_str(r#"{"tp":8,"fp":2,"tn":5,"fn_":5}"#).unwrap();
+        assert_eq!(old, c, "files written before still read");
         assert!(close(c.precision(), 0.8, 1e-12));
         assert!(close(c.recall(), 8.0 / 13.0, 1e-12));
         assert!(close(c.accuracy(), 13.0 / 20.0, 1e-12));

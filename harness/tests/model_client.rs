@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use harness::model::{ChatMessage, ChatRequest, ClientOptions, Endpoint, Generation, ModelClient, Provider, ResponseCache, Role};
 use harness::ErrorClass;
-use http_server::{Response, Server};
+use http_server::{Gate, Response, Server};
 use serde_json::json;
 
 fn openai_ok(text: &str) -> Response {
@@ -137,10 +137,48 @@ async fn malformed_json_and_wrong_content_types() {
     assert!(err.message.contains("malformed JSON"), "{err}");
     assert_eq!(server.hits(), 2, "malformed bodies are retried once");
 
+    // A gateway's HTML page is retried a few times (a proxy restarting), then it is fatal with the
+    // hint: an endpoint that always answers so is not an API endpoint.
     let server = Server::start(|_| Response::raw(200, "text/html", "<html>login</html>"));
     let err = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap_err();
     assert_eq!(err.class, ErrorClass::Fatal);
-    assert!(err.message.contains("expected a JSON response, got text/html"), "{err}");
+    assert!(err.message.contains("expected a JSON response, got text/html") && err.message.contains("base URL"), "{err}");
+    assert_eq!(server.hits(), harness::model::NOT_JSON_TRIES as usize, "bounded, and below the endpoint's retries (3)");
+    assert_eq!(err.faults.len(), server.hits(), "every try's failure is kept");
+    assert!(err.faults.iter().all(|f| f.kind == harness::FaultKind::NotJson));
+
+    // Once, then a real answer: the call succeeds and remembers what it went through.
+    let n = Arc::new(AtomicUsize::new(0));
+    let seen = n.clone();
+    let server = Server::start(move |_| match seen.fetch_add(1, Ordering::SeqCst) {
+        0 => Response::raw(200, "text/html", "<html>502 Bad Gateway</html>"),
+        1 => openai_ok("cut").cut_at(20),
+        _ => openai_ok("fine"),
+    });
+    let r = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap();
+    assert_eq!(r.text, "fine");
+    let kinds: Vec<_> = r.faults.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds.len(), 2, "{:?}", r.faults);
+    assert_eq!(kinds[0], harness::FaultKind::NotJson);
+    assert!(matches!(kinds[1], harness::FaultKind::MalformedJson | harness::FaultKind::Connection), "a body cut short: {:?}", r.faults[1]);
+}
+
+#[tokio::test]
+async fn resets_and_absurd_retry_after_values_are_survived() {
+    let n = Arc::new(AtomicUsize::new(0));
+    let seen = n.clone();
+    let server = Server::start(move |_| match seen.fetch_add(1, Ordering::SeqCst) {
+        0 => Response::reset(),
+        1 => Response::json(503, &json!({"error": {"message": "warming up"}})).with_header("retry-after", "inf"),
+        _ => openai_ok("up"),
+    });
+    let mut e = endpoint(&server, Provider::OpenAi);
+    e.max_retries = 3;
+    // The backoff ceiling (2 s in `client()`) caps the capped Retry-After.
+    let r = client().chat(&e, &request(), "a").await.unwrap();
+    assert_eq!(r.text, "up");
+    let kinds: Vec<_> = r.faults.iter().map(|f| f.kind).collect();
+    assert_eq!(kinds, vec![harness::FaultKind::Connection, harness::FaultKind::ServerError]);
 }
 
 #[tokio::test]
@@ -173,26 +211,52 @@ async fn the_cache_answers_a_repeat_without_a_request() {
 
 #[tokio::test]
 async fn concurrency_is_bounded_per_endpoint() {
-    let in_flight = Arc::new(AtomicUsize::new(0));
-    let peak = Arc::new(AtomicUsize::new(0));
-    let (f, p) = (in_flight.clone(), peak.clone());
-    let server = Server::start(move |_| {
-        let now = f.fetch_add(1, Ordering::SeqCst) + 1;
-        p.fetch_max(now, Ordering::SeqCst);
-        std::thread::sleep(Duration::from_millis(30));
-        f.fetch_sub(1, Ordering::SeqCst);
-        openai_ok("x")
-    });
-    let mut e = endpoint(&server, Provider::OpenAi);
-    e.max_concurrency = 2;
-    let client = client();
-    let mut tasks = vec![];
-    for i in 0..8 {
-        let (c, e) = (client.clone(), e.clone());
-        tasks.push(tokio::spawn(async move { c.chat(&e, &request(), &i.to_string()).await.unwrap() }));
+    // The gate holds every answer until `bound` requests are in flight together, and records a
+    // violation when more ever are, or when fewer are while work waits: a client above the limit
+    // and a serial client both fail, whatever the timing.
+    for bound in [1, 2, 3] {
+        let total = 8;
+        let gate = Gate::new(bound, total);
+        let g = gate.clone();
+        let server = Server::start(move |_| openai_ok("x").gated(&g));
+        let mut e = endpoint(&server, Provider::OpenAi);
+        e.max_concurrency = bound;
+        e.timeout = Duration::from_secs(60);
+        let client = client();
+        let mut tasks = vec![];
+        for i in 0..total {
+            let (c, e) = (client.clone(), e.clone());
+            tasks.push(tokio::spawn(async move { c.chat(&e, &request(), &i.to_string()).await.unwrap() }));
+        }
+        for t in tasks {
+            t.await.unwrap();
+        }
+        assert!(gate.violations().is_empty(), "bound {bound}: {:?}", gate.violations());
+        assert_eq!(gate.peak(), bound, "bound {bound}: the limit is used, not only respected");
+        assert_eq!(server.hits(), total);
     }
-    for t in tasks {
-        t.await.unwrap();
+}
+
+#[tokio::test]
+async fn identical_requests_in_flight_together_are_sent_once() {
+    // The answer takes a while, so the duplicate is sent while the first is in flight. A correct
+    // client makes one request whatever the timing (a late duplicate is a plain cache hit).
+    let server = Server::start(|_| openai_ok("shared").after(Duration::from_millis(300)));
+    let dir = tempfile::tempdir().unwrap();
+    let client = ModelClient::new(ClientOptions { cache: Some(ResponseCache::new(dir.path())), ..Default::default() }).unwrap();
+    let e = endpoint(&server, Provider::OpenAi);
+    let calls: Vec<_> = (0..2)
+        .map(|_| {
+            let (c, e) = (client.clone(), e.clone());
+            tokio::spawn(async move { c.chat(&e, &request(), "cell-1/step-1/attempt-1").await.unwrap() })
+        })
+        .collect();
+    let mut answers = vec![];
+    for c in calls {
+        answers.push(c.await.unwrap());
     }
-    assert!(peak.load(Ordering::SeqCst) <= 2, "at most 2 in flight, saw {}", peak.load(Ordering::SeqCst));
+    assert_eq!(server.hits(), 1, "the duplicate waited for the first answer");
+    let paid: u64 = answers.iter().map(|a| a.usage.calls).sum();
+    let cached: u64 = answers.iter().map(|a| a.usage.cached_calls).sum();
+    assert_eq!((answers[0].text.as_str(), answers[1].text.as_str(), paid, cached), ("shared", "shared", 1, 1));
 }

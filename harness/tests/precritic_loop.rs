@@ -13,10 +13,14 @@ use harness::{
     StopReason, TaskInfo, TerminateStatus, Transition, UnparseableVerdictPolicy, Verdict,
 };
 
-/// A counter world: each executed action increments a counter; the screen shows it.
+/// A counter world: each executed action increments a counter; the screen shows it. It also holds
+/// the observer's record, and at every `step` checks that the decision to execute that very action
+/// — and the attempt it came from — were already observed (journaled), recording any violation.
 #[derive(Default)]
 struct Counter {
     executed: Vec<Action>,
+    journal: Arc<Mutex<Record>>,
+    violations: Vec<String>,
 }
 
 fn screen(n: usize) -> Observation {
@@ -35,6 +39,19 @@ impl Environment for Counter {
         Ok(screen(0))
     }
     async fn step(&mut self, action: &Action) -> Result<Transition, ComponentError> {
+        let step = self.executed.len() + 1;
+        {
+            let journal = self.journal.lock().unwrap();
+            match journal.decisions.last() {
+                Some(d) if d.step == step && d.action.as_ref() == Some(action) => {
+                    let attempt_seen = journal.attempts.iter().any(|(s, a)| *s == step && Some(a.attempt) == d.executed && a.proposal.action.as_ref() == Some(action));
+                    if !attempt_seen {
+                        self.violations.push(format!("step {step}: the executed attempt was not observed before `step`"));
+                    }
+                }
+                other => self.violations.push(format!("step {step}: executing {action:?} but the last observed decision is {other:?}")),
+            }
+        }
         self.executed.push(action.clone());
         Ok(Transition { observation: screen(self.executed.len()), done: false })
     }
@@ -101,7 +118,7 @@ impl Critic for QueueCritic {
         let action = p.action.as_ref().unwrap();
         self.saw_label.lock().unwrap().push(ctx.label.is_some());
         let v = self.verdicts.lock().unwrap().pop().unwrap_or(Verdict::Yes);
-        Ok(Critique { text: format!("critique of {}", action.kind()), verdict: v, p_yes: None, usage: Default::default() })
+        Ok(Critique::new(format!("critique of {}", action.kind()), v))
     }
 }
 
@@ -130,12 +147,13 @@ fn task() -> TaskInfo {
 }
 
 async fn play(agent: &QueueAgent, critic: &QueueCritic, config: LoopConfig) -> (harness::precritic::EpisodeSummary, Record, Vec<Action>) {
-    let mut env = Counter::default();
     let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
     let mut obs = Recorder(rec.clone());
     let t = task();
-    let setup = EpisodeSetup { task: &t, seed: 1, config: &config, seed_label: "test" };
+    let setup = EpisodeSetup { task: &t, seed: 1, config: &config };
     let summary = harness::run_episode(&mut env, agent, critic, setup, &mut obs).await.unwrap();
+    assert!(env.violations.is_empty(), "the loop executed before observing: {:#?}", env.violations);
     let record = std::mem::take(&mut *rec.lock().unwrap());
     (summary, record, env.executed)
 }
@@ -159,7 +177,7 @@ async fn rejections_regenerate_with_feedback_and_never_enter_history() {
     assert_eq!(seen[2], (2, 1, 1, vec![]), "history holds only the executed action; feedback resets per step");
     assert_eq!(rec.attempts.len(), 4);
     assert_eq!(rec.attempts[0].1.decision, Decision::Rejected);
-    assert!(critic.saw_label.lock().unwrap().iter().all(|s| !s), "an unprivileged critic never sees labels");
+    assert_eq!(*critic.saw_label.lock().unwrap(), vec![false; 4], "an unprivileged critic never sees labels");
     // Labels are still recorded on the attempts for the online metrics.
     assert!(rec.attempts.iter().all(|(_, a)| a.label.is_some()));
 }
@@ -223,23 +241,160 @@ async fn only_label_privileged_critics_see_labels() {
     let agent = QueueAgent::new(vec![p(click(1.0)), p(click(1.0)), p(stop())]);
     let critic = QueueCritic::new(vec![], Privilege::StepLabels);
     play(&agent, &critic, LoopConfig::default()).await;
-    assert!(critic.saw_label.lock().unwrap().iter().all(|s| *s));
+    assert_eq!(*critic.saw_label.lock().unwrap(), vec![true; 3]);
     let agent = QueueAgent::new(vec![p(click(1.0)), p(click(1.0)), p(stop())]);
     let critic = QueueCritic::new(vec![], Privilege::ExpertPolicy);
     play(&agent, &critic, LoopConfig::default()).await;
-    assert!(critic.saw_label.lock().unwrap().iter().all(|s| !s), "another privilege does not unlock labels");
+    assert_eq!(*critic.saw_label.lock().unwrap(), vec![false; 3], "another privilege does not unlock labels");
 }
 
 #[tokio::test]
 async fn every_attempt_is_observed_before_its_step_executes() {
-    // The observer sees attempts and the decision; the environment's log shows execution order.
+    // `Counter::step` checks, at execution time, that the decision and its attempt were already
+    // observed (`play` fails on any violation); the counts below check nothing was skipped.
     let agent = QueueAgent::new(vec![p(click(5.0)), p(click(1.0)), p(stop())]);
     let critic = QueueCritic::new(vec![Verdict::No], Privilege::None);
     let (_, rec, executed) = play(&agent, &critic, LoopConfig::default()).await;
+    assert_eq!(executed.len(), 2, "both steps executed");
     assert_eq!(rec.decisions.len(), executed.len());
     for (i, d) in rec.decisions.iter().enumerate() {
         let step_attempts = rec.attempts.iter().filter(|(s, _)| *s == d.step).count();
         assert!(step_attempts >= 1, "step {i} has journaled attempts");
         assert_eq!(d.action.as_ref(), Some(&executed[i]));
+    }
+}
+
+/// Fails its first `n` calls, then answers Yes.
+struct FailingCritic {
+    left: Mutex<usize>,
+}
+
+#[async_trait]
+impl Critic for FailingCritic {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("failing", "test critic")
+    }
+    async fn judge(&self, _ctx: &CriticContext<'_>, _p: &Proposal) -> Result<Critique, ComponentError> {
+        let mut left = self.left.lock().unwrap();
+        if *left > 0 {
+            *left -= 1;
+            return Err(ComponentError::transient("the critic's server is down"));
+        }
+        Ok(Critique::with_verification("fine", true))
+    }
+}
+
+async fn play_failing(policy: harness::CriticErrorPolicy) -> Result<(Record, Vec<Action>, Vec<(usize, usize, usize, Vec<String>)>), harness::precritic::EpisodeError> {
+    let agent = QueueAgent::new(vec![p(click(1.0)), p(click(1.0)), p(click(1.0)), p(stop())]);
+    let critic = FailingCritic { left: Mutex::new(1) };
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
+    let config = LoopConfig { on_critic_error: policy, ..LoopConfig::default() };
+    let t = task();
+    let r = harness::run_episode(&mut env, &agent, &critic, EpisodeSetup { task: &t, seed: 1, config: &config }, &mut Recorder(rec.clone())).await;
+    assert!(env.violations.is_empty(), "{:?}", env.violations);
+    r.map(|_| (std::mem::take(&mut *rec.lock().unwrap()), env.executed, agent.seen.lock().unwrap().clone()))
+}
+
+#[tokio::test]
+async fn a_failed_critic_call_errors_the_episode_or_goes_on_as_the_policy_says() {
+    use harness::CriticErrorPolicy;
+    let err = play_failing(CriticErrorPolicy::Error).await.err().expect("the default policy errors the episode");
+    assert_eq!((err.role, err.step), (harness::precritic::FailedRole::Critic, 1));
+
+    let (rec, executed, _) = play_failing(CriticErrorPolicy::Accept).await.unwrap();
+    let first = &rec.attempts[0].1;
+    assert_eq!(first.decision, Decision::Accepted);
+    assert!(first.critique.is_none() && first.error.as_ref().is_some_and(|e| e.message.contains("down")), "the failure is on the attempt");
+    assert_eq!(executed[0], click(1.0), "accepted: the proposal executed");
+    assert_eq!(rec.attempts.iter().filter(|(s, _)| *s == 1).count(), 1);
+
+    let (rec, _, seen) = play_failing(CriticErrorPolicy::Reject).await.unwrap();
+    assert_eq!(rec.attempts[0].1.decision, Decision::Rejected);
+    assert_eq!(rec.attempts.iter().filter(|(s, _)| *s == 1).count(), 2, "rejected: the agent regenerated");
+    let (_, attempt, _, feedback) = &seen[1];
+    assert_eq!(*attempt, 2);
+    assert!(feedback[0].contains("could not judge"), "the agent is told why, not that its output was unreadable: {feedback:?}");
+}
+
+/// Abstains on every call.
+struct Abstainer;
+
+#[async_trait]
+impl Critic for Abstainer {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("abstainer", "test critic")
+    }
+    async fn judge(&self, _ctx: &CriticContext<'_>, _p: &Proposal) -> Result<Critique, ComponentError> {
+        Ok(Critique::abstention("nothing to judge by"))
+    }
+}
+
+#[tokio::test]
+async fn an_abstention_lets_the_proposal_execute_and_is_recorded_as_such() {
+    let agent = QueueAgent::new(vec![p(click(5.0)), p(stop())]);
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
+    let t = task();
+    let config = LoopConfig { unparseable_verdict: UnparseableVerdictPolicy::Reject, ..LoopConfig::default() };
+    harness::run_episode(&mut env, &agent, &Abstainer, EpisodeSetup { task: &t, seed: 1, config: &config }, &mut Recorder(rec.clone())).await.unwrap();
+    let rec = rec.lock().unwrap();
+    assert_eq!(env.executed, vec![click(5.0), stop()], "never rejected, even where unreadable verdicts are");
+    assert_eq!(rec.attempts.len(), 2);
+    assert!(rec.attempts.iter().all(|(_, a)| a.critique.as_ref().is_some_and(|c| c.verdict == Verdict::Abstained)));
+}
+
+/// Records the seed of every call.
+struct SeedAgent {
+    spec: &'static str,
+    seeds: Mutex<Vec<(usize, usize, u64)>>,
+}
+
+#[async_trait]
+impl Agent for SeedAgent {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new(self.spec, "test agent")
+    }
+    async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
+        self.seeds.lock().unwrap().push((ctx.step, ctx.attempt, ctx.seed));
+        Ok(Proposal::parsed("click", if ctx.step < 3 { click(1.0) } else { stop() }))
+    }
+}
+
+/// A critic with a name of its choosing that rejects every first attempt.
+struct NamedCritic(&'static str);
+
+#[async_trait]
+impl Critic for NamedCritic {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new(self.0, "test critic")
+    }
+    async fn judge(&self, ctx: &CriticContext<'_>, _p: &Proposal) -> Result<Critique, ComponentError> {
+        Ok(Critique::with_verification("", ctx.attempt > 1))
+    }
+}
+
+async fn agent_seeds(agent: &'static str, critic: &'static str, cell_seed: u64, task_id: &str) -> Vec<(usize, usize, u64)> {
+    let a = SeedAgent { spec: agent, seeds: Mutex::new(vec![]) };
+    let mut env = Counter::default();
+    let t = TaskInfo { id: task_id.into(), ..task() };
+    let config = LoopConfig::default();
+    harness::run_episode(&mut env, &a, &NamedCritic(critic), EpisodeSetup { task: &t, seed: cell_seed, config: &config }, &mut Recorder(Arc::new(Mutex::new(Record::default()))))
+        .await
+        .unwrap();
+    a.seeds.into_inner().unwrap()
+}
+
+#[tokio::test]
+async fn the_agent_seed_depends_on_the_cell_never_on_the_critic() {
+    // The counter world ignores the seed, so only the loop's seeding can make the draws differ.
+    let base = agent_seeds("a", "rules", 1, "count").await;
+    assert_eq!(base.len(), 6, "three steps of two attempts: {base:?}");
+    assert_eq!(agent_seeds("a", "gpt-4o", 1, "count").await, base, "another critic: the same draws (common random numbers)");
+    let distinct = |v: &[(usize, usize, u64)]| v.iter().map(|x| x.2).collect::<std::collections::BTreeSet<_>>().len();
+    assert_eq!(distinct(&base), 6, "every (step, attempt) draws afresh");
+    for other in [agent_seeds("a", "rules", 2, "count").await, agent_seeds("b", "rules", 1, "count").await, agent_seeds("a", "rules", 1, "other").await] {
+        assert_eq!(other.len(), base.len());
+        assert!(other.iter().zip(&base).all(|(x, y)| x.2 != y.2), "the cell's seed, agent and task change every draw");
     }
 }

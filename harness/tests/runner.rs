@@ -79,7 +79,7 @@ impl Critic for Yes {
         ComponentInfo::new("yes", "accepts")
     }
     async fn judge(&self, _c: &CriticContext<'_>, _p: &Proposal) -> Result<Critique, ComponentError> {
-        Ok(Critique { text: String::new(), verdict: Verdict::Yes, p_yes: None, usage: Default::default() })
+        Ok(Critique::new("", Verdict::Yes))
     }
 }
 
@@ -138,6 +138,7 @@ async fn errored_episodes_are_recorded_and_retried_on_the_next_run() {
     let report = harness::report::load(&dir, &m).unwrap();
     assert_eq!(report.run.errored, 2);
     let errored: Vec<_> = report.cells.iter().filter(|c| c.status == "errored").collect();
+    assert_eq!(errored.len(), 2);
     assert!(errored.iter().all(|c| c.error.as_deref().is_some_and(|e| e.contains("the VM stopped answering"))), "{errored:?}");
 
     // The environment recovered: a re-run retries only the errored cells.

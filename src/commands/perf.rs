@@ -54,7 +54,7 @@ async fn bare_loop(tasks: &[harness::TaskInfo], seeds: &[u64]) -> Result<u64> {
     for t in tasks {
         for s in seeds {
             let mut env = envs::sim::SimEnvironment::default();
-            let setup = EpisodeSetup { task: t, seed: *s, config: &config, seed_label: "scripted|none" };
+            let setup = EpisodeSetup { task: t, seed: *s, config: &config };
             let summary = harness::run_episode(&mut env, &agent, &critic, setup, &mut Discard).await.map_err(|e| anyhow::anyhow!("{e}"))?;
             steps += summary.steps as u64;
         }

@@ -7,10 +7,10 @@ use std::sync::Arc;
 use anyhow::{bail, Context, Result};
 use harness::rundir::{Invocation, Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
 use harness::runner::{execute, RunPlan};
-use harness::{AllRejectedPolicy, LoopConfig, UnparseableVerdictPolicy};
+use harness::{AllRejectedPolicy, CriticErrorPolicy, LoopConfig, SeedScheme, UnparseableVerdictPolicy};
 
 use super::{parse_seeds, select_tasks};
-use crate::cli::{AllRejected, OnUnparseable, RunArgs};
+use crate::cli::{AllRejected, OnCriticError, OnUnparseable, RunArgs};
 use crate::progress::Bar;
 use crate::registry;
 
@@ -57,7 +57,13 @@ pub(crate) fn loop_config(args: &RunArgs) -> Result<LoopConfig> {
             OnUnparseable::Accept => UnparseableVerdictPolicy::Accept,
             OnUnparseable::Reject => UnparseableVerdictPolicy::Reject,
         },
+        on_critic_error: match args.on_critic_error {
+            OnCriticError::Error => CriticErrorPolicy::Error,
+            OnCriticError::Accept => CriticErrorPolicy::Accept,
+            OnCriticError::Reject => CriticErrorPolicy::Reject,
+        },
         sleep_after_action_ms: (args.sleep_after_action * 1000.0).round() as u64,
+        seed_scheme: SeedScheme::default(),
     })
 }
 

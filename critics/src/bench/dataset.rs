@@ -185,6 +185,34 @@ impl Bench {
 }
 
 fn read_row(dir: &Path, name: &str, path: &Path, line: usize, text: &str, file_platform: Platform) -> Result<BenchRow, BenchError> {
+    let dimensions = |image: &str| -> Result<Size, String> {
+        let image_path = dir.join(image);
+        match image::image_dimensions(&image_path) {
+            Ok((w, h)) => Ok(Size::new(w, h)),
+            Err(image::ImageError::IoError(e)) => Err(format!("{}: {e}", image_path.display())),
+            Err(e) => Err(format!("{}: not a readable image ({e})", image_path.display())),
+        }
+    };
+    parse_row(RowOrigin { file: name, path, line }, text, file_platform, &dimensions)
+}
+
+/// Where a row comes from, for its record and its errors.
+#[derive(Debug, Clone, Copy)]
+pub struct RowOrigin<'a> {
+    /// The file's name inside the benchmark (`mobile.jsonl`).
+    pub file: &'a str,
+    /// Its path, for errors.
+    pub path: &'a Path,
+    /// The 1-based line.
+    pub line: usize,
+}
+
+/// Read one row of a benchmark file: `text` is the line, `file_platform` the platform its file
+/// stands for, `dimensions` looks up the size of the image the row names (the benchmark reader
+/// reads image headers; the fuzz harness answers without a disk). Errors name the file, the line
+/// and the field.
+pub fn parse_row(origin: RowOrigin<'_>, text: &str, file_platform: Platform, dimensions: &dyn Fn(&str) -> Result<Size, String>) -> Result<BenchRow, BenchError> {
+    let RowOrigin { file: name, path, line } = origin;
     let err = |field: Option<&str>, msg: String| BenchError::row(path, line, field, msg);
     let value: Value = serde_json::from_str(text).map_err(|e| err(None, format!("not valid JSON ({e})")))?;
     let Value::Object(record) = value else {
@@ -214,12 +242,7 @@ fn read_row(dir: &Path, name: &str, path: &Path, line: usize, text: &str, file_p
         Some(other) => return Err(err(Some("domain"), format!("expected a string, got {}", kind(other)))),
     };
     let image = text_field("image")?;
-    let image_path = dir.join(&image);
-    let image_size = match image::image_dimensions(&image_path) {
-        Ok((w, h)) => Size::new(w, h),
-        Err(image::ImageError::IoError(e)) => return Err(err(Some("image"), format!("{}: {e}", image_path.display()))),
-        Err(e) => return Err(err(Some("image"), format!("{}: not a readable image ({e})", image_path.display()))),
-    };
+    let image_size = dimensions(&image).map_err(|m| err(Some("image"), m))?;
     let instruction = text_field("instruction")?;
     let strings = |field: &str| -> Result<Vec<String>, BenchError> {
         match record.get(field) {

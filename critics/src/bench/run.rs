@@ -24,7 +24,7 @@ use harness::model::{ChatMessage, Part};
 use harness::observation::ScreenshotRef;
 use harness::rng::derive_seed;
 use harness::{
-    ComponentError, ComponentInfo, Critic, CriticContext, Critique, HistoryEntry, Observation, Privilege, Proposal, RecordedActions, Screenshot, Size,
+    ComponentError, ComponentInfo, Critic, CriticContext, Critique, HistoryEntry, Observation, Proposal, RecordedActions, Screenshot, Size,
     StepLabel, TaskInfo,
 };
 use serde::{Deserialize, Serialize};
@@ -368,7 +368,7 @@ impl RowContext {
             step: self.recorded.history.len() + 1,
             attempt: 1,
             seed,
-            label: (critic.privilege == Privilege::StepLabels).then_some(&self.label),
+            label: harness::privilege::step_label_for(critic, Some(&self.label)),
             recorded: Some(&self.recorded),
         }
     }

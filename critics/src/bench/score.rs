@@ -141,10 +141,10 @@ impl Default for ScoreOptions {
 }
 
 /// `cal_acc.collect_paths`: each input is a glob pattern, a directory (walked for files ending in
-/// `.jsonl`) or a `.jsonl` file; duplicates are dropped, first occurrence kept. Directory
-/// listings are sorted (upstream takes the file system's order, which only changes the order
-/// invalid outputs are printed in). An input that matches nothing is an error here (upstream
-/// skips it silently).
+/// `.jsonl`) or a `.jsonl` file; duplicates are dropped, first occurrence kept. Directories are
+/// walked and globs listed in the order the operating system returns entries, as `os.walk` and
+/// `glob.glob` do (unsorted), so invalid outputs print in `cal_acc.py`'s order byte for byte. An
+/// input that matches nothing is an error here (upstream skips it silently).
 pub fn collect_paths(inputs: &[String]) -> Result<Vec<PathBuf>, BenchError> {
     let mut out: Vec<PathBuf> = Vec::new();
     for input in inputs.iter().filter(|i| !i.is_empty()) {
@@ -166,13 +166,24 @@ pub fn collect_paths(inputs: &[String]) -> Result<Vec<PathBuf>, BenchError> {
     Ok(out)
 }
 
+/// `os.walk(dir)` with its defaults, keeping the `.jsonl` files: top-down, each directory's files
+/// in listing order before its subdirectories, which are walked in listing order; an entry is a
+/// directory when it or its symlink's target is one, and symlinked directories are listed but not
+/// entered (`followlinks=False`).
 fn walk_jsonl(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), BenchError> {
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir).map_err(|e| BenchError::io(dir, e))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
-    entries.sort();
-    let (dirs, files): (Vec<PathBuf>, Vec<PathBuf>) = entries.into_iter().partition(|p| p.is_dir());
-    // os.walk is top-down: a directory's files before its subdirectories'.
-    out.extend(files.into_iter().filter(|p| p.to_string_lossy().ends_with(".jsonl")));
-    for d in dirs {
+    let mut subdirs = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| BenchError::io(dir, e))? {
+        let Ok(entry) = entry else { continue };
+        let path = entry.path();
+        if path.is_dir() {
+            if !entry.file_type().is_ok_and(|t| t.is_symlink()) {
+                subdirs.push(path);
+            }
+        } else if path.to_string_lossy().ends_with(".jsonl") {
+            out.push(path);
+        }
+    }
+    for d in subdirs {
         walk_jsonl(&d, out)?;
     }
     Ok(())
@@ -201,8 +212,8 @@ fn glob(pattern: &str) -> Result<Vec<PathBuf>, BenchError> {
             }
             let dir = if base.as_os_str().is_empty() { Path::new(".") } else { base.as_path() };
             let Ok(rd) = std::fs::read_dir(dir) else { continue };
-            let mut names: Vec<String> = rd.filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned())).collect();
-            names.sort();
+            // Listing order, as `glob.glob` (through `os.scandir`) gives it.
+            let names: Vec<String> = rd.filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned())).collect();
             for name in names {
                 if name.starts_with('.') && !comp.starts_with('.') {
                     continue;

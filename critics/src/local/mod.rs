@@ -93,6 +93,8 @@ pub struct LocalModel {
     pub min_pixels: u64,
     /// Pixel bounds for smart_resize.
     pub max_pixels: u64,
+    /// Which Pillow's resampling pass order to reproduce (`pillow=13|12` on the spec).
+    pub pass_order: preprocess::PassOrder,
     im_end: u32,
     endoftext: Option<u32>,
     dir: PathBuf,
@@ -129,7 +131,7 @@ impl LocalModel {
         let im_end = tokenizer.token_to_id("<|im_end|>").ok_or_else(|| LocalError::Tokenizer(format!("{}: no <|im_end|> token", tok_path.display())))?;
         let endoftext = tokenizer.token_to_id("<|endoftext|>");
         // OS-Oracle's evaluation bounds (inferencer.py): 4*28*28 and 2560*28*28.
-        Ok(LocalModel { model, tokenizer, min_pixels: 3136, max_pixels: 2_007_040, im_end, endoftext, dir: dir.to_path_buf() })
+        Ok(LocalModel { model, tokenizer, min_pixels: 3136, max_pixels: 2_007_040, pass_order: preprocess::PassOrder::default(), im_end, endoftext, dir: dir.to_path_buf() })
     }
 
     /// Token ids of `text` (special tokens in the text are recognised, none are added).
@@ -151,7 +153,7 @@ impl LocalModel {
         let (pixel_values, grids, tokens) = match image {
             None => (None, vec![], 0),
             Some(bytes) => {
-                let p = preprocess::preprocess(bytes, self.min_pixels, self.max_pixels, cfg.patch_size, cfg.spatial_merge_size, cfg.temporal_patch_size)?;
+                let p = preprocess::preprocess(bytes, self.min_pixels, self.max_pixels, cfg.patch_size, cfg.spatial_merge_size, cfg.temporal_patch_size, self.pass_order)?;
                 let tokens = p.tokens(cfg.spatial_merge_size);
                 let rows = p.pixel_values.len() / cfg.patch_dim();
                 let t = Tensor::from_vec(p.pixel_values, (rows, cfg.patch_dim()), self.model.device())?;
@@ -275,7 +277,7 @@ impl std::fmt::Debug for LocalCritic {
 }
 
 /// Parameters `local:PATH` takes.
-pub const PARAMS: &[&str] = &["dtype", "device", "max_new_tokens", "temperature", "top_p", "min_pixels", "max_pixels"];
+pub const PARAMS: &[&str] = &["dtype", "device", "max_new_tokens", "temperature", "top_p", "min_pixels", "max_pixels", "pillow"];
 
 fn spec_err(spec: &Spec, message: impl Into<String>) -> SpecError {
     SpecError { input: spec.to_string(), message: message.into() }
@@ -297,13 +299,27 @@ impl LocalCritic {
             "f16" => DType::F16,
             other => return Err(spec_err(spec, format!("`dtype`: {other:?} is not f32, bf16 or f16"))),
         };
-        let num = |k: &str, d: f64| -> Result<f64, SpecError> {
-            spec.param(k).map(|v| v.parse::<f64>().map_err(|_| spec_err(spec, format!("`{k}`: {v:?} is not a number")))).unwrap_or(Ok(d))
+        let num = |k: &str, range: std::ops::RangeInclusive<f64>, d: f64| -> Result<f64, SpecError> { Ok(spec.number(k, range)?.unwrap_or(d)) };
+        let pixels = 1.0..=1e10;
+        let (min_pixels, max_pixels) = (num("min_pixels", pixels.clone(), -1.0)?, num("max_pixels", pixels, -1.0)?);
+        let sampling = Sampling {
+            temperature: num("temperature", 0.0..=10.0, 0.0)?,
+            top_p: num("top_p", 0.0..=1.0, 1.0)?,
+            max_new_tokens: num("max_new_tokens", 1.0..=1e6, 1024.0)? as usize,
+            seed: 0,
         };
         let mut model = LocalModel::load(Path::new(dir), dtype, &device).map_err(|e| spec_err(spec, e.to_string()))?;
-        model.min_pixels = num("min_pixels", model.min_pixels as f64)? as u64;
-        model.max_pixels = num("max_pixels", model.max_pixels as f64)? as u64;
-        let sampling = Sampling { temperature: num("temperature", 0.0)?, top_p: num("top_p", 1.0)?, max_new_tokens: num("max_new_tokens", 1024.0)? as usize, seed: 0 };
+        if min_pixels > 0.0 {
+            model.min_pixels = min_pixels as u64;
+        }
+        if max_pixels > 0.0 {
+            model.max_pixels = max_pixels as u64;
+        }
+        model.pass_order = match spec.param("pillow") {
+            None | Some("13") => preprocess::PassOrder::Pillow13,
+            Some("12") => preprocess::PassOrder::Pillow12,
+            Some(other) => return Err(spec_err(spec, format!("`pillow`: {other:?} is not 13 (the default) or 12 (the pass order of Pillow <= 12.3)"))),
+        };
         Ok(LocalCritic { spec: spec.to_string(), model: Arc::new(std::sync::Mutex::new(model)), sampling })
     }
 
@@ -322,7 +338,7 @@ impl LocalCritic {
             _ => None,
         };
         let usage = Usage { calls: 1, cached_calls: 0, input_tokens: prompt.ids.len() as u64, output_tokens: ids.len() as u64, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
-        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage })
+        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new() })
     }
 }
 

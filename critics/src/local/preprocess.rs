@@ -4,6 +4,13 @@
 //! (half-to-even), PIL's BICUBIC resampling on 8-bit data (separable, antialiased, fixed-point),
 //! rescale by 1/255, CLIP mean/std, two identical frames, and the patch flattening order
 //! (t, merge row, merge col, row in block, col in block) × (C, T, py, px).
+//!
+//! PIL resamples in two separable passes, each rounded to 8 bits, so their order changes pixels
+//! by ±1 here and there. Pillow ≤ 12.3 always runs the horizontal pass first; Pillow 13 runs the
+//! vertical pass first when the height shrinks by more than twice what the width does (a resize
+//! that grows the width and shrinks the height: 1366x768 → 1372x756, 720x1600 → 728x1596).
+//! [`PassOrder`] picks which Pillow to match; the default is Pillow 13's, the fixture's
+//! (`scripts/qwen25vl_fixture.py` records the Pillow it ran).
 
 use harness::geometry::{smart_resize, ResizeParams};
 use harness::Size;
@@ -100,53 +107,91 @@ fn clip8(v: i64) -> u8 {
     (v >> PRECISION_BITS).clamp(0, 255) as u8
 }
 
-/// PIL's `Image.resize((w, h), BICUBIC)` on RGB bytes: horizontal pass, then vertical.
-pub fn resize_bicubic(rgb: &[u8], w: usize, h: usize, out_w: usize, out_h: usize) -> Vec<u8> {
-    let horizontal = if out_w != w {
-        let cs = coeffs(w, out_w);
-        let mut out = vec![0u8; out_w * h * 3];
-        for y in 0..h {
-            for (xx, (xmin, k)) in cs.iter().enumerate() {
-                for c in 0..3 {
-                    let mut ss: i64 = 1 << (PRECISION_BITS - 1);
-                    for (i, &kv) in k.iter().enumerate() {
-                        ss += i64::from(rgb[(y * w + xmin + i) * 3 + c]) * i64::from(kv);
-                    }
-                    out[(y * out_w + xx) * 3 + c] = clip8(ss);
-                }
-            }
-        }
-        out
-    } else {
-        rgb.to_vec()
-    };
-    if out_h == h {
-        return horizontal;
+/// Which Pillow release's pass order [`resize_bicubic`] reproduces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PassOrder {
+    /// Pillow 13 (`ImagingResampleInner`): the vertical pass first when the height shrinks by more
+    /// than twice as many pixels as the width does, else the horizontal pass first.
+    #[default]
+    Pillow13,
+    /// Pillow ≤ 12.3: always the horizontal pass first.
+    Pillow12,
+}
+
+impl PassOrder {
+    /// Whether to resample rows (the vertical pass) before columns for `w x h → out_w x out_h`.
+    pub fn vertical_first(self, w: usize, h: usize, out_w: usize, out_h: usize) -> bool {
+        let (dh, dw) = (h as i64 - out_h as i64, w as i64 - out_w as i64);
+        self == PassOrder::Pillow13 && dh > 0 && dh > 2 * dw
     }
-    let cs = coeffs(h, out_h);
-    let mut out = vec![0u8; out_w * out_h * 3];
-    for (yy, (ymin, k)) in cs.iter().enumerate() {
-        for x in 0..out_w {
+}
+
+/// One horizontal pass: `w x h` RGB to `out_w x h`.
+fn horizontal_pass(rgb: &[u8], w: usize, h: usize, out_w: usize) -> Vec<u8> {
+    let cs = coeffs(w, out_w);
+    let mut out = vec![0u8; out_w * h * 3];
+    for y in 0..h {
+        for (xx, (xmin, k)) in cs.iter().enumerate() {
             for c in 0..3 {
                 let mut ss: i64 = 1 << (PRECISION_BITS - 1);
                 for (i, &kv) in k.iter().enumerate() {
-                    ss += i64::from(horizontal[((ymin + i) * out_w + x) * 3 + c]) * i64::from(kv);
+                    ss += i64::from(rgb[(y * w + xmin + i) * 3 + c]) * i64::from(kv);
                 }
-                out[(yy * out_w + x) * 3 + c] = clip8(ss);
+                out[(y * out_w + xx) * 3 + c] = clip8(ss);
             }
         }
     }
     out
 }
 
-/// Preprocess one image (any encoded format) for a model with `patch`, `merge` and `temporal`.
-pub fn preprocess(bytes: &[u8], min_pixels: u64, max_pixels: u64, patch: usize, merge: usize, temporal: usize) -> Result<Processed, LocalError> {
+/// One vertical pass: `w x h` RGB to `w x out_h`.
+fn vertical_pass(rgb: &[u8], w: usize, h: usize, out_h: usize) -> Vec<u8> {
+    let cs = coeffs(h, out_h);
+    let mut out = vec![0u8; w * out_h * 3];
+    for (yy, (ymin, k)) in cs.iter().enumerate() {
+        for x in 0..w {
+            for c in 0..3 {
+                let mut ss: i64 = 1 << (PRECISION_BITS - 1);
+                for (i, &kv) in k.iter().enumerate() {
+                    ss += i64::from(rgb[((ymin + i) * w + x) * 3 + c]) * i64::from(kv);
+                }
+                out[(yy * w + x) * 3 + c] = clip8(ss);
+            }
+        }
+    }
+    out
+}
+
+/// PIL's `Image.resize((w, h), BICUBIC)` on RGB bytes: the two passes in `order`'s order; a side
+/// that keeps its size is not resampled.
+pub fn resize_bicubic(rgb: &[u8], w: usize, h: usize, out_w: usize, out_h: usize, order: PassOrder) -> Vec<u8> {
+    let (needs_h, needs_v) = (out_w != w, out_h != h);
+    match (needs_h, needs_v) {
+        (false, false) => rgb.to_vec(),
+        (true, false) => horizontal_pass(rgb, w, h, out_w),
+        (false, true) => vertical_pass(rgb, w, h, out_h),
+        (true, true) if order.vertical_first(w, h, out_w, out_h) => horizontal_pass(&vertical_pass(rgb, w, h, out_h), w, out_h, out_w),
+        (true, true) => vertical_pass(&horizontal_pass(rgb, w, h, out_w), out_w, h, out_h),
+    }
+}
+
+/// The 8-bit RGB image the processor resamples to: decoded, alpha pasted on white, smart-resized
+/// with `factor` and the pixel bounds, resampled as PIL does. Row-major, 3 bytes a pixel.
+pub fn resized_rgb(bytes: &[u8], min_pixels: u64, max_pixels: u64, factor: u32, order: PassOrder) -> Result<(Vec<u8>, Size), LocalError> {
     let (rgb, w, h) = decode_rgb(bytes)?;
-    let factor = (patch * merge) as u32;
     let params = ResizeParams { factor, min_pixels, max_pixels };
     let resized = smart_resize(Size { width: w as u32, height: h as u32 }, params).map_err(|e| LocalError::Image(e.to_string()))?;
     let (rw, rh) = (resized.width as usize, resized.height as usize);
-    let px = if (rw, rh) == (w, h) { rgb } else { resize_bicubic(&rgb, w, h, rw, rh) };
+    let px = if (rw, rh) == (w, h) { rgb } else { resize_bicubic(&rgb, w, h, rw, rh, order) };
+    Ok((px, resized))
+}
+
+/// Preprocess one image (any encoded format) for a model with `patch`, `merge` and `temporal`,
+/// resampling in `order`.
+pub fn preprocess(bytes: &[u8], min_pixels: u64, max_pixels: u64, patch: usize, merge: usize, temporal: usize, order: PassOrder) -> Result<Processed, LocalError> {
+    let (px, resized) = resized_rgb(bytes, min_pixels, max_pixels, (patch * merge) as u32, order)?;
+    let rw = resized.width as usize;
+    let rh = resized.height as usize;
     // Rescale and normalise in f32, as the processor does on float32 arrays.
     let norm = |v: u8, c: usize| ((f32::from(v) * (1.0 / 255.0) as f32) - IMAGE_MEAN[c]) / IMAGE_STD[c];
     let (gh, gw) = (rh / patch, rw / patch);

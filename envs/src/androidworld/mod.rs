@@ -137,7 +137,7 @@ impl AndroidWorldProvider {
         for url in &config.urls {
             // A client per call site: this runs on a short-lived runtime before the run's own.
             let probe = ServerClient::new(url, config.retry.clone())?;
-            let tasks = suite(&probe, &config).await.map_err(|e| ComponentError { class: e.class, message: format!("{url}: {}", e.message) })?;
+            let tasks = suite(&probe, &config).await.map_err(|e| ComponentError::new(e.class, format!("{url}: {}", e.message)))?;
             match &listed {
                 None => listed = Some(tasks),
                 Some(first) if *first != tasks => {

@@ -249,7 +249,7 @@ impl OsWorldEnv {
                     }
                 }
             };
-            let r = r.map_err(|e| ComponentError { class: e.class, message: format!("{}: setup step {} (`{ty}`): {}", task.key, i + 1, e.message) });
+            let r = r.map_err(|e| ComponentError::new(e.class, format!("{}: setup step {} (`{ty}`): {}", task.key, i + 1, e.message)));
             self.lease.watch(r)?;
         }
         Ok(())

@@ -50,6 +50,23 @@ pub struct OsWorldTask {
     pub infeasible: bool,
 }
 
+/// Where a missing meta file was looked for, and where it may be instead.
+fn missing_meta_hint(examples_root: &Path, meta: &Path) -> String {
+    let mut m = "no such file".to_string();
+    if meta.is_relative() {
+        let cwd = std::env::current_dir().map(|d| d.display().to_string()).unwrap_or_else(|_| "the working directory".into());
+        m.push_str(&format!("; a relative --osworld-meta is read from the working directory ({cwd})"));
+        let beside = examples_root.join(meta);
+        if beside.exists() {
+            m.push_str(&format!(", not from --osworld-examples: did you mean {}?", beside.display()));
+        }
+    }
+    if !examples_root.is_dir() {
+        m.push_str(&format!("; --osworld-examples {} is not a directory either (give your OSWorld checkout's evaluation_examples)", examples_root.display()));
+    }
+    m
+}
+
 fn format_err(path: &Path, message: impl Into<String>) -> TaskError {
     TaskError::Format { path: path.to_path_buf(), message: message.into() }
 }
@@ -61,6 +78,9 @@ fn read_json(path: &Path) -> Result<Value, TaskError> {
 
 /// Load the tasks the meta file lists, restricted to `domains` (empty: all), in meta order.
 pub fn load(examples_root: &Path, meta: &Path, domains: &[String]) -> Result<Vec<OsWorldTask>, TaskError> {
+    if !meta.exists() {
+        return Err(format_err(meta, missing_meta_hint(examples_root, meta)));
+    }
     let meta_value = read_json(meta)?;
     let Value::Object(map) = &meta_value else {
         return Err(format_err(meta, "expected an object mapping each domain to a list of example ids"));

@@ -15,6 +15,9 @@
 //! [prices."OS-Oracle-7B"]
 //! input_per_mtok = 0.0
 //! output_per_mtok = 0.0
+//! [retry]
+//! backoff_base_s = 1.0    # the first retry waits up to this long, doubling per retry
+//! backoff_max_s = 60.0    # and never longer (Retry-After is capped here too)
 //! ```
 
 use std::collections::BTreeMap;
@@ -78,6 +81,34 @@ pub struct ModelConfig {
     /// Extra or replacement prices.
     #[serde(default)]
     pub prices: BTreeMap<String, Price>,
+    /// Backoff between retried calls.
+    #[serde(default)]
+    pub retry: RetryConfig,
+}
+
+/// `[retry]` in `precritic.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RetryConfig {
+    /// The first backoff's ceiling, in seconds (default 1).
+    #[serde(default)]
+    pub backoff_base_s: Option<f64>,
+    /// The longest wait, in seconds (default 60).
+    #[serde(default)]
+    pub backoff_max_s: Option<f64>,
+}
+
+impl RetryConfig {
+    /// The client options these settings give, on top of `base`.
+    pub fn apply(&self, mut base: super::ClientOptions) -> super::ClientOptions {
+        if let Some(b) = self.backoff_base_s {
+            base.backoff_base = Duration::from_secs_f64(b);
+        }
+        if let Some(m) = self.backoff_max_s {
+            base.backoff_max = Duration::from_secs_f64(m);
+        }
+        base
+    }
 }
 
 /// Why a config file could not be read.
@@ -93,8 +124,24 @@ pub struct ConfigError {
 impl ModelConfig {
     /// Read a config file.
     pub fn load(path: &Path) -> Result<ModelConfig, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError { path: path.display().to_string(), message: e.to_string() })?;
-        toml::from_str(&text).map_err(|e| ConfigError { path: path.display().to_string(), message: e.to_string() })
+        let err = |message: String| ConfigError { path: path.display().to_string(), message };
+        let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+        let config: ModelConfig = toml::from_str(&text).map_err(|e| err(e.to_string()))?;
+        for (field, v) in [("retry.backoff_base_s", config.retry.backoff_base_s), ("retry.backoff_max_s", config.retry.backoff_max_s)] {
+            if let Some(v) = v {
+                if !(0.0..=3600.0).contains(&v) {
+                    return Err(err(format!("`{field}`: {v} is not a number of seconds in [0, 3600]")));
+                }
+            }
+        }
+        for (family, d) in &config.endpoints {
+            if let Some(t) = d.timeout_s {
+                if !TIMEOUT_RANGE_S.contains(&t) {
+                    return Err(err(format!("`endpoints.{family}.timeout_s`: {t} is outside [{}, {}] seconds", TIMEOUT_RANGE_S.start(), TIMEOUT_RANGE_S.end())));
+                }
+            }
+        }
+        Ok(config)
     }
 }
 
@@ -117,6 +164,9 @@ fn parse_param<T: std::str::FromStr>(spec: &Spec, key: &str) -> Result<Option<T>
         Some(v) => v.trim().parse().map(Some).map_err(|_| param_err(spec, format!("`{key}`: {v:?} is not a valid value"))),
     }
 }
+
+/// Call timeouts a spec or `precritic.toml` may set, in seconds: a millisecond to a day.
+pub const TIMEOUT_RANGE_S: std::ops::RangeInclusive<f64> = 0.001..=86_400.0;
 
 /// The parameters every model-backed spec accepts.
 pub const ENDPOINT_PARAMS: &[&str] = &["url", "model", "key_env", "concurrency", "timeout", "retries", "temperature", "max_tokens", "logprobs", "images", "top_p"];
@@ -180,16 +230,25 @@ pub fn resolve(
     if let Some(c) = parse_param::<usize>(spec, "concurrency")?.or(defaults.max_concurrency) {
         e.max_concurrency = c.max(1);
     }
-    if let Some(t) = parse_param::<f64>(spec, "timeout")?.or(defaults.timeout_s) {
-        e.timeout = Duration::from_secs_f64(t.max(0.001));
+    let timeout = match spec.number("timeout", TIMEOUT_RANGE_S)? {
+        Some(t) => Some(t),
+        None => match defaults.timeout_s {
+            Some(t) if !TIMEOUT_RANGE_S.contains(&t) => {
+                return Err(param_err(spec, format!("the configured timeout {t} s is outside [{}, {}] s", TIMEOUT_RANGE_S.start(), TIMEOUT_RANGE_S.end())))
+            }
+            t => t,
+        },
+    };
+    if let Some(t) = timeout {
+        e.timeout = Duration::from_secs_f64(t);
     }
     if let Some(r) = parse_param::<u32>(spec, "retries")?.or(defaults.max_retries) {
         e.max_retries = r;
     }
-    if let Some(t) = parse_param::<f64>(spec, "temperature")? {
+    if let Some(t) = spec.number("temperature", 0.0..=10.0)? {
         generation.temperature = Some(t);
     }
-    if let Some(p) = parse_param::<f64>(spec, "top_p")? {
+    if let Some(p) = spec.number("top_p", 0.0..=1.0)? {
         generation.top_p = Some(p);
     }
     if let Some(m) = parse_param::<u32>(spec, "max_tokens")? {

@@ -143,7 +143,7 @@ mod tests {
         let k = ResponseCache::key(&json!({"a": 1}), "cell/1/1");
         assert_ne!(k, ResponseCache::key(&json!({"a": 1}), "cell/1/2"), "the attempt is part of the key");
         assert!(c.get(&k).is_none());
-        let r = ChatResponse { text: "Yes".into(), logprobs: None, finish_reason: None, usage: Default::default() };
+        let r = ChatResponse { text: "Yes".into(), logprobs: None, finish_reason: None, usage: Default::default(), faults: vec![] };
         c.put(&k, "m", &r).unwrap();
         assert_eq!(c.get(&k).unwrap().text, "Yes");
         assert_eq!(c.stats().entries, 1);

@@ -9,7 +9,7 @@ use serde_json::Value;
 use tokio::sync::Semaphore;
 
 use super::{wire, ChatRequest, ChatResponse, Endpoint, PriceTable, Provider, ResponseCache};
-use crate::component::{ComponentError, ErrorClass};
+use crate::component::{CallFault, ComponentError, ErrorClass, FaultKind};
 use crate::record::Usage;
 use crate::retry::{retry_after, Backoff};
 
@@ -39,12 +39,26 @@ pub struct ModelClient {
     options: Arc<ClientOptions>,
     limits: Arc<Mutex<HashMap<String, Arc<Semaphore>>>>,
     backoff: Arc<Backoff>,
+    /// One lock per cache key in flight: an identical request waits for the first and takes its
+    /// answer from the cache instead of paying twice. Under common random numbers, the cells of
+    /// one (task, seed) ask an agent the same thing at the same time.
+    in_flight: Arc<Mutex<HashMap<String, Arc<tokio::sync::Mutex<()>>>>>,
 }
 
 /// The outcome of one HTTP try.
 enum TryError {
-    Retry { class: ErrorClass, message: String, after: Option<Duration> },
+    Retry { fault: CallFault, after: Option<Duration> },
+    /// A success status whose body is not JSON: retried a few times (a gateway's page during a
+    /// restart), then fatal with `message`, since an endpoint that always answers so is misnamed.
+    NotJson { fault: CallFault, message: String },
     Fatal(String),
+}
+
+/// Tries a call may spend on answers that are not JSON before it gives up.
+pub const NOT_JSON_TRIES: u32 = 3;
+
+fn retry(kind: FaultKind, class: ErrorClass, message: String, after: Option<Duration>) -> TryError {
+    TryError::Retry { fault: CallFault { kind, class, message }, after }
 }
 
 impl ModelClient {
@@ -56,7 +70,7 @@ impl ModelClient {
             .build()
             .map_err(|e| ComponentError::fatal(format!("building the HTTP client: {e}")))?;
         let backoff = Arc::new(Backoff::new(options.backoff_base, options.backoff_max));
-        Ok(ModelClient { http, options: Arc::new(options), limits: Arc::new(Mutex::new(HashMap::new())), backoff })
+        Ok(ModelClient { http, options: Arc::new(options), limits: Arc::new(Mutex::new(HashMap::new())), backoff, in_flight: Arc::default() })
     }
 
     /// The cache, if any.
@@ -73,7 +87,21 @@ impl ModelClient {
     /// benchmark row) so that a cached answer is reused only for the same attempt.
     pub async fn chat(&self, endpoint: &Endpoint, req: &ChatRequest, attempt_key: &str) -> Result<ChatResponse, ComponentError> {
         let cache_key = self.options.cache.as_ref().map(|_| ResponseCache::key(&wire::cache_view(endpoint, req), attempt_key));
-        if let (Some(cache), Some(key)) = (&self.options.cache, &cache_key) {
+        let Some(key) = cache_key else { return self.chat_uncached(endpoint, req, None).await };
+        let lock = self.in_flight.lock().unwrap_or_else(|p| p.into_inner()).entry(key.clone()).or_default().clone();
+        let guard = lock.lock().await;
+        let result = self.chat_uncached(endpoint, req, Some(&key)).await;
+        drop(guard);
+        let mut map = self.in_flight.lock().unwrap_or_else(|p| p.into_inner());
+        // Ours and the map's: nobody else waits on this key.
+        if Arc::strong_count(&lock) == 2 {
+            map.remove(&key);
+        }
+        result
+    }
+
+    async fn chat_uncached(&self, endpoint: &Endpoint, req: &ChatRequest, cache_key: Option<&String>) -> Result<ChatResponse, ComponentError> {
+        if let (Some(cache), Some(key)) = (&self.options.cache, cache_key) {
             if let Some(mut hit) = cache.get(key) {
                 let tokens = hit.usage;
                 hit.usage = Usage { calls: 0, cached_calls: 1, input_tokens: tokens.input_tokens, output_tokens: tokens.output_tokens, latency_ms: 0.0, cost_usd: 0.0 };
@@ -85,10 +113,10 @@ impl ModelClient {
         let url = wire::url(endpoint);
         let permit = self.limit(endpoint).acquire_owned().await.map_err(|_| ComponentError::fatal("the request limiter was closed"))?;
         let started = Instant::now();
-        let mut last = String::new();
-        let mut last_class = ErrorClass::Transient;
+        let mut faults: Vec<CallFault> = Vec::new();
+        let mut not_json = 0;
         for try_no in 0..=endpoint.max_retries {
-            match self.try_once(endpoint, &url, &body).await {
+            let after = match self.try_once(endpoint, &url, &body).await {
                 Ok(parsed) => {
                     drop(permit);
                     let latency_ms = started.elapsed().as_secs_f64() * 1000.0;
@@ -98,27 +126,38 @@ impl ModelClient {
                         logprobs: parsed.logprobs,
                         finish_reason: parsed.finish_reason,
                         usage: Usage { calls: 1, cached_calls: 0, input_tokens: parsed.input_tokens, output_tokens: parsed.output_tokens, latency_ms, cost_usd },
+                        faults,
                     };
-                    if let (Some(cache), Some(key)) = (&self.options.cache, &cache_key) {
+                    if let (Some(cache), Some(key)) = (&self.options.cache, cache_key) {
                         if let Err(e) = cache.put(key, &endpoint.model, &response) {
                             tracing::warn!(dir = %cache.dir().display(), "cannot write the response cache: {e}");
                         }
                     }
                     return Ok(response);
                 }
-                Err(TryError::Fatal(message)) => return Err(ComponentError { class: ErrorClass::Fatal, message }),
-                Err(TryError::Retry { class, message, after }) => {
-                    last = message;
-                    last_class = class;
-                    if try_no < endpoint.max_retries {
-                        let wait = self.backoff.delay(try_no, after);
-                        tracing::warn!(model = %endpoint.model, url = %url, try_no = try_no + 1, wait_ms = wait.as_millis() as u64, "{last}; retrying");
-                        tokio::time::sleep(wait).await;
+                Err(TryError::Fatal(message)) => return Err(ComponentError::fatal(message).with_faults(faults)),
+                Err(TryError::NotJson { fault, message }) => {
+                    faults.push(fault);
+                    not_json += 1;
+                    if not_json >= NOT_JSON_TRIES {
+                        return Err(ComponentError::fatal(message).with_faults(faults));
                     }
+                    None
                 }
+                Err(TryError::Retry { fault, after }) => {
+                    faults.push(fault);
+                    after
+                }
+            };
+            if try_no < endpoint.max_retries {
+                let wait = self.backoff.delay(try_no, after);
+                let last = faults.last().map(|f| f.message.as_str()).unwrap_or_default();
+                tracing::warn!(model = %endpoint.model, url = %url, try_no = try_no + 1, wait_ms = wait.as_millis() as u64, "{last}; retrying");
+                tokio::time::sleep(wait).await;
             }
         }
-        Err(ComponentError { class: last_class, message: format!("{last} (gave up after {} tries)", endpoint.max_retries + 1) })
+        let (class, last) = faults.last().map(|f| (f.class, f.message.clone())).unwrap_or((ErrorClass::Transient, "no try was made".into()));
+        Err(ComponentError::new(class, format!("{last} (gave up after {} tries)", endpoint.max_retries + 1)).with_faults(faults))
     }
 
     async fn try_once(&self, endpoint: &Endpoint, url: &str, body: &[u8]) -> Result<wire::Parsed, TryError> {
@@ -134,14 +173,14 @@ impl ModelClient {
         let resp = match rb.send().await {
             Ok(r) => r,
             Err(e) => {
-                let what = if e.is_timeout() {
-                    format!("{url}: no answer within {:.1} s", endpoint.timeout.as_secs_f64())
+                let (kind, what) = if e.is_timeout() {
+                    (FaultKind::Timeout, format!("{url}: no answer within {:.1} s", endpoint.timeout.as_secs_f64()))
                 } else if e.is_connect() {
-                    format!("{url}: cannot connect")
+                    (FaultKind::Connection, format!("{url}: cannot connect"))
                 } else {
-                    format!("{url}: request failed")
+                    (FaultKind::Connection, format!("{url}: the connection failed before an answer"))
                 };
-                return Err(TryError::Retry { class: ErrorClass::Transient, message: what, after: None });
+                return Err(retry(kind, ErrorClass::Transient, what, None));
             }
         };
         let status = resp.status();
@@ -150,16 +189,20 @@ impl ModelClient {
         let text = match resp.text().await {
             Ok(t) => t,
             Err(e) => {
-                let message = if e.is_timeout() { format!("{url}: the response body timed out") } else { format!("{url}: reading the response failed") };
-                return Err(TryError::Retry { class: ErrorClass::Transient, message, after: None });
+                let (kind, message) = if e.is_timeout() {
+                    (FaultKind::Timeout, format!("{url}: the response body timed out"))
+                } else {
+                    (FaultKind::Connection, format!("{url}: the connection broke while reading the response"))
+                };
+                return Err(retry(kind, ErrorClass::Transient, message, None));
             }
         };
         let api_message = || wire::error_message(&text).map(|m| format!(": {m}")).unwrap_or_default();
         if status.as_u16() == 429 {
-            return Err(TryError::Retry { class: ErrorClass::RateLimit, message: format!("{url}: rate limited (429){}", api_message()), after });
+            return Err(retry(FaultKind::RateLimited, ErrorClass::RateLimit, format!("{url}: rate limited (429){}", api_message()), after));
         }
         if status.is_server_error() {
-            return Err(TryError::Retry { class: ErrorClass::Transient, message: format!("{url}: server error {}{}", status.as_u16(), api_message()), after });
+            return Err(retry(FaultKind::ServerError, ErrorClass::Transient, format!("{url}: server error {}{}", status.as_u16(), api_message()), after));
         }
         if !status.is_success() {
             let hint = match status.as_u16() {
@@ -171,11 +214,13 @@ impl ModelClient {
         }
         if !content_type.contains("json") {
             let shown = if content_type.is_empty() { "no content type" } else { content_type.as_str() };
-            return Err(TryError::Fatal(format!("{url}: expected a JSON response, got {shown}; is the base URL an API endpoint?")));
+            let what = format!("{url}: expected a JSON response, got {shown}; is the base URL an API endpoint?");
+            let message = format!("{what} ({NOT_JSON_TRIES} such answers)");
+            return Err(TryError::NotJson { fault: CallFault { kind: FaultKind::NotJson, class: ErrorClass::Transient, message: what }, message });
         }
         let json: Value = match serde_json::from_str(&text) {
             Ok(v) => v,
-            Err(e) => return Err(TryError::Retry { class: ErrorClass::Transient, message: format!("{url}: malformed JSON in the response ({e})"), after: None }),
+            Err(e) => return Err(retry(FaultKind::MalformedJson, ErrorClass::Transient, format!("{url}: malformed JSON in the response ({e})"), None)),
         };
         wire::parse_response(endpoint.provider, &json).map_err(|e| TryError::Fatal(format!("{url}: unexpected response shape: {e}")))
     }

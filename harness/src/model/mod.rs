@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 
 pub use self::backends::{Backends, Family, ModelConfig};
 pub use self::cache::ResponseCache;
-pub use self::client::{ClientOptions, ModelClient};
+pub use self::client::{ClientOptions, ModelClient, NOT_JSON_TRIES};
 pub use self::price::{Price, PriceTable};
 use crate::geometry::ResizeParams;
 use crate::record::Usage;
@@ -288,4 +288,7 @@ pub struct ChatResponse {
     /// Calls, tokens, latency and cost of this answer (a cache hit counts `cached_calls`).
     #[serde(default)]
     pub usage: Usage,
+    /// Failed tries before this answer (never cached: a cache hit had none).
+    #[serde(default, skip_serializing)]
+    pub faults: Vec<crate::component::CallFault>,
 }
