@@ -96,3 +96,49 @@ fn a_corrupt_line_in_the_middle_is_a_clear_error_and_changes_nothing() {
     assert!(out.stderr.contains("journal.jsonl, line 4") && out.stderr.contains("not valid JSON"), "{}", out.stderr);
     assert_eq!(std::fs::read_to_string(&path).unwrap(), damaged, "nothing already written is changed");
 }
+
+/// A run directory written before 0.2 (its manifest has no `seed_scheme` and no `on_critic_error`,
+/// which is all that changed in the format) still reads and resumes, drawing with the seed scheme
+/// it was made with, so its cells stay comparable with each other.
+#[test]
+fn a_run_directory_from_before_the_seed_scheme_resumes_with_its_own() {
+    let sb = Sandbox::new();
+    let base = ["run", "--tasks", "settings.toggle,contacts.add", "--critics", "none,rules", "-q", "--run-dir", "old"];
+    sb.run(&[&base[..], &["--seeds", "2"]].concat()).expect_code(0);
+    let path = sb.path("old/manifest.json");
+    let mut manifest = read_json(&path);
+    let lp = manifest["settings"]["loop"].as_object_mut().unwrap();
+    assert_eq!(lp.remove("seed_scheme"), Some(serde_json::json!("common_random_numbers")), "new runs use common random numbers");
+    lp.remove("on_critic_error");
+    std::fs::write(&path, serde_json::to_vec_pretty(&manifest).unwrap()).unwrap();
+
+    sb.run(&["report", "old", "--json"]).expect_code(0);
+    let out = sb.run(&[&base[..], &["--seeds", "0..4"]].concat()).expect_code(0);
+    let report = read_json(&sb.path("old/report.json"));
+    assert_eq!(report["run"]["cells"], 2 * 4 * 2, "{}", out.stderr);
+    let manifest = read_json(&path);
+    assert_eq!(manifest["settings"]["loop"]["seed_scheme"], "agent_and_critic", "the old scheme is kept, and now written down");
+    assert_eq!(manifest["invocations"][1]["cells_skipped"], 8, "the cells it had (2 tasks x 2 seeds x 2 critics) were not run again");
+    // And the new cells drew as the old scheme does: the agent's seed still hashed the critic, so
+    // `none` and `rules` cells of one (task, seed) differ somewhere before any rejection.
+    let first = |critic: &str| -> Vec<(String, u64, u64, String)> {
+        let mut seen_rejection = std::collections::BTreeSet::new();
+        let mut out = vec![];
+        for e in journal(&sb.path("old")) {
+            if e["event"] != "attempt" || e["cell"]["critic"] != critic || e["cell"]["seed"].as_u64().unwrap() < 2 {
+                continue;
+            }
+            let key = (e["cell"]["task"].as_str().unwrap().to_string(), e["cell"]["seed"].as_u64().unwrap());
+            if e["attempt"] == 1 && !seen_rejection.contains(&key) {
+                out.push((key.0.clone(), key.1, e["step"].as_u64().unwrap(), e["proposal"]["raw"].as_str().unwrap().to_string()));
+            }
+            if e["decision"] == "rejected" {
+                seen_rejection.insert(key);
+            }
+        }
+        out
+    };
+    let (none, rules) = (first("none"), first("rules"));
+    let differs = none.iter().any(|n| rules.iter().any(|r| r.0 == n.0 && r.1 == n.1 && r.2 == n.2 && r.3 != n.3));
+    assert!(differs, "the resumed cells used common random numbers, not the run's own scheme");
+}

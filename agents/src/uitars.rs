@@ -152,8 +152,10 @@ pub fn parse_response(text: &str) -> Result<Parsed, String> {
 /// `<|box_start|>` tokens; the centre of a box.
 fn box_point(v: &str) -> Result<Point, String> {
     let cleaned = v.replace("<|box_start|>", "").replace("<|box_end|>", "").replace("<point>", "").replace("</point>", "").replace(['(', ')', '[', ']'], "");
+    // A model's coordinate beyond a million pixels is garbage; refusing it here also keeps the
+    // scaled screen coordinate far inside what an action may hold.
     let number = |t: &str| match t.parse::<f64>() {
-        Ok(x) if x.is_finite() && x.abs() <= harness::action::MAX_ACTION_NUMBER => Ok(x),
+        Ok(x) if x.is_finite() && x.abs() <= 1e6 => Ok(x),
         Ok(_) => Err(format!("{v:?} holds a number that is not finite or beyond any screen")),
         Err(_) => Err(format!("{v:?} is not a point")),
     };

@@ -333,8 +333,14 @@ impl Action {
         out
     }
 
-    /// The same action with every coordinate passed through `f`.
+    /// The same action with every coordinate passed through `f`. Results stay within
+    /// ±[`MAX_ACTION_NUMBER`] (a conversion of an absurd coordinate saturates), so every action the
+    /// code makes can be written to the journal and read back.
     pub fn map_points(&self, mut f: impl FnMut(Point) -> Point) -> Action {
+        let mut f = move |p: Point| {
+            let q = f(p);
+            Point::new(bounded(q.x), bounded(q.y))
+        };
         let mut a = self.clone();
         match &mut a {
             Action::Mobile(m) => match m {
@@ -749,6 +755,16 @@ fn number_of(v: &Value) -> Result<f64, &'static str> {
     Ok(x)
 }
 
+/// `x` held within ±[`MAX_ACTION_NUMBER`]; a NaN (only a conversion through an empty screen can
+/// make one) becomes 0 rather than a value JSON cannot hold.
+fn bounded(x: f64) -> f64 {
+    if x.is_nan() {
+        0.0
+    } else {
+        x.clamp(-MAX_ACTION_NUMBER, MAX_ACTION_NUMBER)
+    }
+}
+
 fn point_of(v: &Value) -> Result<Point, &'static str> {
     match v.as_array().map(Vec::as_slice) {
         Some([x, y]) => Ok(Point::new(number_of(x)?, number_of(y)?)),
@@ -883,6 +899,11 @@ mod tests {
         }
         let ok = Action::parse(r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": ["12.5", 7]}}"#).unwrap();
         assert_eq!(ok.point(), Some(Point::new(12.5, 7.0)));
+        // Found by the fuzz harness: a legal but absurd coordinate scaled to the screen left the
+        // range the reader accepts, so the journal could not be read back. Conversions saturate.
+        let far = Action::parse(r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [1, 1e9]}}"#).unwrap();
+        let screen = far.from_space(Size::new(1080, 2400), CoordinateSpace::Resized { size: Size::new(1092, 2100) });
+        assert_eq!(Action::parse(&screen.to_json_string()).unwrap(), screen);
     }
 
     #[test]

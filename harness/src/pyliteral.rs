@@ -156,10 +156,11 @@ impl Parser<'_> {
                     b'u' => out.push(self.hex_escape(4)?),
                     b'U' => out.push(self.hex_escape(8)?),
                     b'\n' => {}
-                    other => {
-                        // Python keeps unknown escapes verbatim.
+                    _ => {
+                        // Python keeps unknown escapes verbatim: the backslash, then the next
+                        // character as it is (copied whole below, which may take several bytes).
                         out.push('\\');
-                        out.push(char::from(other));
+                        self.i -= 1;
                     }
                 }
                 continue;
@@ -306,6 +307,14 @@ mod tests {
     fn reads_escapes_tuples_and_constants() {
         let v = parse(r#"{"text": 'it\'s "ok"\n', 'xs': (1, -2.5, True, None,), 'u': '\u00e9'}"#).unwrap();
         assert_eq!(v, json!({"text": "it's \"ok\"\n", "xs": [1, -2.5, true, null], "u": "é"}));
+    }
+
+    #[test]
+    fn unknown_escapes_stay_verbatim_even_before_a_multibyte_character() {
+        // Found by the fuzz harness: the escaped character was cut in the middle of its bytes.
+        assert_eq!(parse(r"'done\é'").unwrap(), json!("done\\é"));
+        assert_eq!(parse(r"'a\qb'").unwrap(), json!("a\\qb"), "as Python keeps `\\q`");
+        assert_eq!(parse_prefix("'x\\💥') tail").unwrap(), (json!("x\\💥"), "'x\\💥'".len()));
     }
 
     #[test]

@@ -173,6 +173,23 @@ fn canary_retry_after_before_the_fix(s: &str) {
     }
 }
 
+/// Coordinates as precritic read them before 0.2 (a string `"nan"` or `"inf"` was a number), and
+/// what the journal then held: a canary like the one above.
+fn canary_coordinates_before_the_fix(s: &str) {
+    let Ok(v) = harness::pyliteral::parse(s.trim()).or_else(|_| serde_json::from_str::<serde_json::Value>(s.trim())) else { return };
+    let Some(items) = v["arguments"]["coordinate"].as_array() else { return };
+    for item in items {
+        let x = match item {
+            serde_json::Value::Number(n) => n.as_f64(),
+            serde_json::Value::String(t) => t.trim().parse::<f64>().ok(),
+            _ => None,
+        };
+        if let Some(x) = x {
+            assert!(!harness::action::number_value(x).is_null(), "{x} was journaled as null");
+        }
+    }
+}
+
 /// Every target on real inputs.
 pub fn targets() -> Vec<Target> {
     vec![
@@ -188,12 +205,17 @@ pub fn targets() -> Vec<Target> {
 
 /// Targets that must panic: the fuzzer's own test.
 pub fn canaries() -> Vec<Target> {
-    vec![Target { name: "canary: Retry-After before the fix", seeds: seed_file("retry_after.txt"), run: canary_retry_after_before_the_fix }]
+    vec![
+        Target { name: "canary: Retry-After before the fix", seeds: seed_file("retry_after.txt"), run: canary_retry_after_before_the_fix },
+        Target { name: "canary: coordinates before the fix", seeds: bench_actions(), run: canary_coordinates_before_the_fix },
+    ]
 }
 
 const NUMBERS: &[&str] = &[
     "nan", "NaN", "-nan", "inf", "-inf", "+inf", "infinity", "Infinity", "1e400", "-1e400", "1e308", "1.7976931348623157e308", "1e-400",
     "9999999999999999999", "18446744073709551616", "2147483648", "-2147483649", "-0", "0", "-1", "1e9", "1e10", "0.5", "4294967296",
+    // Models write numbers as strings too, which the readers take.
+    "\"nan\"", "'nan'", "\"inf\"", "'-Infinity'", "\"1e400\"", "'1e12'", "\" 7 \"",
 ];
 
 const TOKENS: &[&str] = &[
