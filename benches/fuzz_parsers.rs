@@ -29,7 +29,8 @@ fn main() {
     fuzz::quietly(|| {
         for t in &targets {
             let findings: Vec<fuzz::Finding> = std::thread::scope(|s| {
-                let handles: Vec<_> = (0..threads).map(|k| s.spawn(move || fuzz::campaign(t, per_thread, seed.wrapping_mul(1_000_003).wrapping_add(k)))).collect();
+                let handles: Vec<_> =
+                    (0..threads).map(|k| s.spawn(move || fuzz::campaign(t, per_thread, seed.wrapping_mul(1_000_003).wrapping_add(k)))).collect();
                 handles.into_iter().map(|h| h.join().unwrap()).collect()
             });
             let inputs: u64 = findings.iter().map(|f| f.inputs).sum();

@@ -92,7 +92,12 @@ pub(crate) fn osworld_config(real: &RealEnvArgs, extra_urls: &[String]) -> Resul
         None => Some(venv_python(&default_osworld_venv())).filter(|p| p.exists()),
     };
     let cache_dir = default_osworld_venv().with_file_name("osworld-cache");
-    let sidecar = python.map(|python| envs::osworld::sidecar::SidecarConfig { python, pythonpath: None, work_dir: cache_dir.clone(), timeout: std::time::Duration::from_secs(900) });
+    let sidecar = python.map(|python| envs::osworld::sidecar::SidecarConfig {
+        python,
+        pythonpath: None,
+        work_dir: cache_dir.clone(),
+        timeout: std::time::Duration::from_secs(900),
+    });
     Ok(envs::osworld::OsWorldConfig {
         urls,
         meta: real.osworld_meta.clone().unwrap_or_else(|| real.osworld_examples.join("test_all.json")),

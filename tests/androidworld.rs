@@ -81,7 +81,15 @@ fn fake_android(state: Arc<Mutex<Device>>) -> Server {
             ("GET", "/task/score") => {
                 // Contacts: solved when the name was typed. Wi-Fi: the fake says 1.0 whatever happened.
                 let (name, _) = task();
-                let score = if name == "ContactsAddContact" { if d.typed { 1.0 } else { 0.0 } } else { 1.0 };
+                let score = if name == "ContactsAddContact" {
+                    if d.typed {
+                        1.0
+                    } else {
+                        0.0
+                    }
+                } else {
+                    1.0
+                };
                 Response::json(200, &json!({"score": score}))
             }
             ("GET", "/screenshot") => {
@@ -90,7 +98,21 @@ fn fake_android(state: Arc<Mutex<Device>>) -> Server {
             }
             ("POST", "/execute_action") => {
                 let a = r.json();
-                let kinds = ["click", "double_tap", "scroll", "swipe", "input_text", "navigate_home", "navigate_back", "keyboard_enter", "open_app", "status", "wait", "long_press", "answer"];
+                let kinds = [
+                    "click",
+                    "double_tap",
+                    "scroll",
+                    "swipe",
+                    "input_text",
+                    "navigate_home",
+                    "navigate_back",
+                    "keyboard_enter",
+                    "open_app",
+                    "status",
+                    "wait",
+                    "long_press",
+                    "answer",
+                ];
                 if !kinds.contains(&a["action_type"].as_str().unwrap_or("")) {
                     return Response::json(500, &json!({"detail": "invalid action"}));
                 }
@@ -107,7 +129,11 @@ fn fake_android(state: Arc<Mutex<Device>>) -> Server {
 
 fn write_actions(sb: &Sandbox) {
     let m = |v: Value| json!({"name": "mobile_use", "arguments": v});
-    let contacts = json!([m(json!({"action": "click", "coordinate": [54, 120]})), m(json!({"action": "type", "text": "Keiko Volkov\n"})), m(json!({"action": "terminate", "status": "success"}))]);
+    let contacts = json!([
+        m(json!({"action": "click", "coordinate": [54, 120]})),
+        m(json!({"action": "type", "text": "Keiko Volkov\n"})),
+        m(json!({"action": "terminate", "status": "success"}))
+    ]);
     let wifi: Vec<Value> = (0..14).map(|i| m(json!({"action": "click", "coordinate": [10 + i, 20]}))).collect();
     let lists = json!({"ContactsAddContact/0": contacts, "ContactsAddContact/1": contacts, "SystemWifiTurnOn/0": wifi});
     std::fs::write(sb.path("actions.json"), serde_json::to_string(&lists).unwrap()).unwrap();
@@ -130,7 +156,23 @@ fn androidworld_run_follows_its_rules() {
     assert_eq!(state.lock().unwrap().suite, Some((2, 30, "android_world".to_string())));
 
     let out = sb
-        .run(&["run", "--env", "androidworld", "--androidworld-url", &url, "--androidworld-combinations", "2", "--agent", "actions:actions.json", "--critics", "none", "--seeds", "1", "--run-dir", "run"])
+        .run(&[
+            "run",
+            "--env",
+            "androidworld",
+            "--androidworld-url",
+            &url,
+            "--androidworld-combinations",
+            "2",
+            "--agent",
+            "actions:actions.json",
+            "--critics",
+            "none",
+            "--seeds",
+            "1",
+            "--run-dir",
+            "run",
+        ])
         .expect_code(0);
     let cells = read_json(&sb.path("run/report.json"))["cells"].as_array().unwrap().clone();
     let by = |t: &str| cells.iter().find(|c| c["task"] == t).unwrap().clone();

@@ -83,8 +83,17 @@ fn the_shipped_bench_runs_offline_critics_side_by_side_and_scores_them() {
     assert_eq!(rows.len(), 300);
     let keys: Vec<&String> = rows[0].as_object().unwrap().keys().take(11).collect();
     let upstream = [
-        "episode_id", "domain", "critic_messages", "critic_output", "orig_prediction", "answer", "image_width", "image_height",
-        "resized_image_width", "resized_image_height", "pred_label",
+        "episode_id",
+        "domain",
+        "critic_messages",
+        "critic_output",
+        "orig_prediction",
+        "answer",
+        "image_width",
+        "image_height",
+        "resized_image_width",
+        "resized_image_height",
+        "pred_label",
     ];
     assert_eq!(keys, upstream.iter().collect::<Vec<_>>());
     assert!(!rows.is_empty() && rows.iter().all(|r| r["source"]["file"].is_string() && r["source"]["line"].is_u64()));
@@ -170,7 +179,11 @@ fn failed_rows_are_recorded_counted_and_retried() {
     let spec = |url: &str| format!("openai:fake-critic@{url}(key_env=PRECRITIC_TEST_KEY, retries=0)");
     let critic = spec(&failing.url("/v1"));
     let dir = harness::spec::slug(&critic);
-    let o = sb.command(&["bench", "run", "--data", "data", "--critics", &critic, "--out", "o", "--no-cache", "-q", "--json"]).env("PRECRITIC_TEST_KEY", KEY).output().unwrap();
+    let o = sb
+        .command(&["bench", "run", "--data", "data", "--critics", &critic, "--out", "o", "--no-cache", "-q", "--json"])
+        .env("PRECRITIC_TEST_KEY", KEY)
+        .output()
+        .unwrap();
     assert_eq!(o.status.code(), Some(1), "failed rows make the exit status 1");
     let v: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["runs"][0]["failed"], 6);

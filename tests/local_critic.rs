@@ -25,7 +25,13 @@ fn local_critic_runs_in_run_replay_and_bench() {
     let critics = format!("none,{}", spec());
     sb.run(&["run", "--tasks", "contacts.add", "--seeds", "1", "--max-steps", "3", "--critics", &critics, "--run-dir", "r", "-q", "--no-cache"]).expect_code(0);
     let report = read_json(&sb.path("r/report.json"));
-    let group = report["groups"].as_array().unwrap().iter().find(|g| g["critic"].as_str().unwrap().starts_with("local:")).expect("a group for the local critic").clone();
+    let group = report["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|g| g["critic"].as_str().unwrap().starts_with("local:"))
+        .expect("a group for the local critic")
+        .clone();
     assert_eq!(group["episodes"], 1, "{group}");
     let journal = std::fs::read_to_string(sb.path("r/journal.jsonl")).unwrap();
     let critiques: Vec<Value> = journal

@@ -49,8 +49,11 @@ fn fake_models(critic_status: u16) -> Server {
                 let logprobs = body.get("logprobs").map(|_| {
                     json!({"content": [{"token": " Yes", "logprob": (0.75f64).ln(), "top_logprobs": [{"token": " Yes", "logprob": (0.75f64).ln()}, {"token": " No", "logprob": (0.25f64).ln()}]}]})
                 });
-                Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": "It opens the right app.\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes"},
-                    "finish_reason": "stop", "logprobs": logprobs}], "usage": usage}))
+                Response::json(
+                    200,
+                    &json!({"choices": [{"message": {"role": "assistant", "content": "It opens the right app.\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes"},
+                    "finish_reason": "stop", "logprobs": logprobs}], "usage": usage}),
+                )
             }
             _ => Response::json(404, &json!({"error": {"message": "model not found"}})),
         }
@@ -83,7 +86,20 @@ fn model_backed_run_with_usage_cost_cache_and_no_leaked_keys() {
     let agent = format!("openai:fake-agent@{url}(key_env=PRECRITIC_TEST_KEY)");
     let critic = format!("openai:fake-critic@{url}(key_env=PRECRITIC_TEST_KEY, logprobs=5)");
     let run = |dir: &str| {
-        let mut c = sb.command(&["run", "--tasks", "settings.dark_theme,files.trash", "--seeds", "1", "--agent", &agent, "--critics", &format!("none,{critic}"), "-q", "--run-dir", dir]);
+        let mut c = sb.command(&[
+            "run",
+            "--tasks",
+            "settings.dark_theme,files.trash",
+            "--seeds",
+            "1",
+            "--agent",
+            &agent,
+            "--critics",
+            &format!("none,{critic}"),
+            "-q",
+            "--run-dir",
+            dir,
+        ]);
         c.env("PRECRITIC_TEST_KEY", SECRET).env("PRECRITIC_CACHE_DIR", sb.path("cache"));
         let o = c.output().unwrap();
         assert_eq!(o.status.code(), Some(0), "{}\n{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
@@ -146,7 +162,21 @@ fn a_failing_critic_errors_its_episodes_and_records_the_cause_on_the_attempt() {
     let sb = Sandbox::new();
     let url = server.url("/v1");
     let critic = format!("openai:fake-critic@{url}(key_env=PRECRITIC_TEST_KEY, retries=1)");
-    let mut c = sb.command(&["run", "--tasks", "settings.dark_theme", "--seeds", "1", "--agent", &format!("openai:fake-agent@{url}(key_env=PRECRITIC_TEST_KEY)"), "--critics", &format!("none,{critic}"), "-q", "--run-dir", "r", "--no-cache"]);
+    let mut c = sb.command(&[
+        "run",
+        "--tasks",
+        "settings.dark_theme",
+        "--seeds",
+        "1",
+        "--agent",
+        &format!("openai:fake-agent@{url}(key_env=PRECRITIC_TEST_KEY)"),
+        "--critics",
+        &format!("none,{critic}"),
+        "-q",
+        "--run-dir",
+        "r",
+        "--no-cache",
+    ]);
     c.env("PRECRITIC_TEST_KEY", SECRET);
     let o = c.output().unwrap();
     assert_eq!(o.status.code(), Some(1), "episodes errored: {}", String::from_utf8_lossy(&o.stderr));
@@ -185,8 +215,11 @@ fn flaky_critic() -> (Server, Served) {
     let server = Server::start(move |r| {
         assert_eq!(r.path, "/v1/chat/completions");
         let i = n.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        let ok = Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": "Fine.\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes"},
-            "finish_reason": "stop"}], "usage": {"prompt_tokens": 1500, "completion_tokens": 40}}));
+        let ok = Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": "Fine.\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes"},
+            "finish_reason": "stop"}], "usage": {"prompt_tokens": 1500, "completion_tokens": 40}}),
+        );
         if i % 4 != 3 {
             log.lock().unwrap().0 += 1;
             return ok;
@@ -236,6 +269,7 @@ fn a_flaky_critic_server_loses_no_episode_and_every_fault_is_on_its_attempt() {
         }
     }
     let want: std::collections::BTreeMap<String, u64> = want.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+    eprintln!("flaky critic: {} episodes, {} errored, {successes} answers, faults {want:?}", report["run"]["finished"], report["run"]["errored"]);
     assert_eq!(seen, want, "faults recorded on the attempts, by kind");
     assert_eq!(report["run"]["faults"], serde_json::to_value(&want).unwrap(), "and counted in the report");
     // The tokens of every completed call are counted, and only those.
@@ -259,7 +293,10 @@ fn under_accept_a_critic_that_never_answers_does_not_stop_the_run() {
     let g = group(&report, critic);
     assert!(g["critic_failures"].as_u64().unwrap() >= 1 && g["judged"] == 0, "{g}");
     let attempts: Vec<serde_json::Value> = journal(&sb.path("a")).into_iter().filter(|e| e["event"] == "attempt").collect();
-    assert!(!attempts.is_empty() && attempts.iter().all(|a| a["decision"] == "accepted" && a["error"]["faults"].as_array().is_some_and(|f| f.len() == 2)), "{attempts:?}");
+    assert!(
+        !attempts.is_empty() && attempts.iter().all(|a| a["decision"] == "accepted" && a["error"]["faults"].as_array().is_some_and(|f| f.len() == 2)),
+        "{attempts:?}"
+    );
     // Resuming with another policy is refused: the cells would not be comparable.
     let other = sb.run(&[&base[..], &["--run-dir", "a", "--on-critic-error", "reject"]].concat());
     assert_eq!(other.code, 2);
@@ -284,10 +321,25 @@ fn inspect_commands() {
     let sb = Sandbox::new();
     let out = sb.run(&["inspect", "resize", "1078", "1920", "--max-pixels", "12845056"]).expect_code(0);
     assert!(out.stdout.contains("1078x1920 -> 1064x1932"), "{}", out.stdout);
-    let out = sb.run(&["inspect", "parse", "--format", "ui-tars", "--width", "1920", "--height", "1080", "Action: click(start_box='(966,546)')"]).expect_code(0);
+    let out =
+        sb.run(&["inspect", "parse", "--format", "ui-tars", "--width", "1920", "--height", "1080", "Action: click(start_box='(966,546)')"]).expect_code(0);
     let v: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
     assert_eq!(v["screen_target"], json!([960.0, 540.0]));
-    let out = sb.run(&["inspect", "parse", "--format", "qwen2.5-vl", "--width", "1080", "--height", "2400", "--platform", "mobile", "<tool_call>{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"click\", \"coordinate\": [546, 1204]}}</tool_call>"]).expect_code(0);
+    let out = sb
+        .run(&[
+            "inspect",
+            "parse",
+            "--format",
+            "qwen2.5-vl",
+            "--width",
+            "1080",
+            "--height",
+            "2400",
+            "--platform",
+            "mobile",
+            "<tool_call>{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"click\", \"coordinate\": [546, 1204]}}</tool_call>",
+        ])
+        .expect_code(0);
     let v: serde_json::Value = serde_json::from_str(&out.stdout).unwrap();
     assert_eq!(v["screen_target"], json!([540.0, 1200.0]));
     let bad = sb.run(&["inspect", "parse", "--format", "ui-tars", "--width", "10", "--height", "10", "no action"]);

@@ -210,7 +210,25 @@ fn standin() -> String {
 }
 
 fn osworld_args<'a>(urls: &'a [String], run_dir: &'a str, agent: &'a str, critics: &'a str) -> Vec<&'a str> {
-    let mut args = vec!["run", "--env", "osworld", "--osworld-examples", "evaluation_examples", "--osworld-python", "python3", "--osworld-settle", "0", "--agent", agent, "--critics", critics, "--seeds", "1", "--run-dir", run_dir];
+    let mut args = vec![
+        "run",
+        "--env",
+        "osworld",
+        "--osworld-examples",
+        "evaluation_examples",
+        "--osworld-python",
+        "python3",
+        "--osworld-settle",
+        "0",
+        "--agent",
+        agent,
+        "--critics",
+        critics,
+        "--seeds",
+        "1",
+        "--run-dir",
+        run_dir,
+    ];
     for u in urls {
         args.push("--osworld-url");
         args.push(u);
@@ -340,8 +358,12 @@ fn ui_tars_through_a_model_server_clicks_where_osworld_would() {
     let model = Server::start(move |r| {
         assert_eq!(r.path, "/v1/chat/completions");
         let n = turns.fetch_add(1, Ordering::SeqCst);
-        let content = if n == 0 { "Thought: click the middle.\nAction: click(start_box='(966,546)')" } else { "Thought: done.\nAction: finished(content='ok')" };
-        Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}))
+        let content =
+            if n == 0 { "Thought: click the middle.\nAction: click(start_box='(966,546)')" } else { "Thought: done.\nAction: finished(content='ok')" };
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
     });
     let sb = Sandbox::new();
     write_examples(sb.dir.path(), &files.url("/input.txt"));
@@ -364,7 +386,11 @@ fn env_check_says_what_works() {
     }
     let vm = fake_vm(Arc::new(Mutex::new(Vm::default())), None);
     let sb = Sandbox::new();
-    let out = sb.command(&["env", "check", "--env", "osworld", "--url", &vm.url(""), "--osworld-python", "python3", "--json"]).env("PYTHONPATH", standin()).output().unwrap();
+    let out = sb
+        .command(&["env", "check", "--env", "osworld", "--url", &vm.url(""), "--osworld-python", "python3", "--json"])
+        .env("PYTHONPATH", standin())
+        .output()
+        .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
     let v: Value = serde_json::from_str(&stdout).unwrap();

@@ -56,7 +56,9 @@ fn same_seeds_give_the_same_results_whatever_the_concurrency() {
     // A different seed changes the variations.
     sb.run(&["run", "--tasks", "contacts.*,files.rename,shop.add_to_cart,settings.toggle", "--seeds", "5..7", "-q", "--run-dir", "c"]).expect_code(0);
     let c = read_json(&sb.path("c/report.json"));
-    let instructions = |r: &serde_json::Value| r["cells"].as_array().unwrap().iter().map(|c| c["instruction"].as_str().unwrap().to_string()).collect::<std::collections::BTreeSet<_>>();
+    let instructions = |r: &serde_json::Value| {
+        r["cells"].as_array().unwrap().iter().map(|c| c["instruction"].as_str().unwrap().to_string()).collect::<std::collections::BTreeSet<_>>()
+    };
     assert_ne!(instructions(&a), instructions(&c));
 }
 
@@ -133,8 +135,21 @@ fn critics_of_one_task_and_seed_see_the_same_proposals_until_they_diverge() {
     use std::collections::BTreeMap;
     let sb = Sandbox::new();
     let agent = "scripted(of=0.25, iesr=0.2, mtt=0.2, iel=0.25)";
-    sb.run(&["run", "--tasks", "settings.*,contacts.*,files.*,clock.*", "--seeds", "0..6", "--agent", agent, "--critics", "none,rules,oracle", "-q", "--run-dir", "r"])
-        .expect_code(0);
+    sb.run(&[
+        "run",
+        "--tasks",
+        "settings.*,contacts.*,files.*,clock.*",
+        "--seeds",
+        "0..6",
+        "--agent",
+        agent,
+        "--critics",
+        "none,rules,oracle",
+        "-q",
+        "--run-dir",
+        "r",
+    ])
+    .expect_code(0);
     // Per (task, seed, critic): per step, (attempt-1 proposal, whether any attempt was rejected).
     type Steps = BTreeMap<u64, (String, bool)>;
     let mut cells: BTreeMap<(String, u64, String), Steps> = BTreeMap::new();

@@ -116,7 +116,8 @@ fn the_viewer_renders_in_a_browser_with_the_marker_on_the_clicked_pixel() {
     let (px, py) = ((r[0] + r[2] * fx).round() as u32, (r[1] + r[3] * fy).round() as u32);
     // The marker's centre dot is a few CSS pixels wide: look within 2 pixels of the click.
     let magenta = |p: &image::Rgb<u8>| p[0] > 200 && p[1] < 80 && p[2] > 200;
-    let hit = (px.saturating_sub(2)..=px + 2).any(|x| (py.saturating_sub(2)..=py + 2).any(|y| x < img.width() && y < img.height() && magenta(img.get_pixel(x, y))));
+    let hit =
+        (px.saturating_sub(2)..=px + 2).any(|x| (py.saturating_sub(2)..=py + 2).any(|y| x < img.width() && y < img.height() && magenta(img.get_pixel(x, y))));
     assert!(hit, "no marker at the clicked pixel ({px}, {py}) of {}; rect {rect}", shot.display());
     // And the screenshot itself is there: most of the shot area is not blank page background.
     let inside = img.get_pixel((r[0] + r[2] * 0.5) as u32, (r[1] + r[3] * 0.03) as u32);
@@ -163,7 +164,8 @@ fn serve_renders_screenshots_on_request_and_stays_inside_the_run_directory() {
     let cell = cell_data(&sb.path("r/viewer/data/cells/0.js"));
     let image = cell["steps"][0]["image"].as_str().unwrap().trim_start_matches("../").to_string();
     assert!(!sb.path("r").join(&image).exists(), "runs store scenes; the PNG does not exist yet");
-    let mut child = sb.command(&["report", "r", "--serve", "--port", "0"]).stderr(std::process::Stdio::piped()).stdout(std::process::Stdio::null()).spawn().unwrap();
+    let mut child =
+        sb.command(&["report", "r", "--serve", "--port", "0"]).stderr(std::process::Stdio::piped()).stdout(std::process::Stdio::null()).spawn().unwrap();
     let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
     let mut line = String::new();
     let addr = loop {

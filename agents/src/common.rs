@@ -24,10 +24,7 @@ pub fn regeneration_text(feedback: &[Feedback]) -> Option<String> {
         match &f.critique {
             Some(c) if !c.text.trim().is_empty() => s.push_str(&format!("Critique:\n{}\n", c.text.trim())),
             Some(_) => s.push_str("Critique: (the critic rejected it without comment)\n"),
-            None => s.push_str(&format!(
-                "It could not be parsed: {}\n",
-                f.proposal.parse_error.as_deref().unwrap_or("no action found")
-            )),
+            None => s.push_str(&format!("It could not be parsed: {}\n", f.proposal.parse_error.as_deref().unwrap_or("no action found"))),
         }
     }
     s.push_str("\nTake the critique into account and propose a different next action, in the same output format.");

@@ -34,11 +34,8 @@ pub fn system_prompt(tool: &serde_json::Value) -> String {
 
 /// The user text: the query and the progress so far.
 pub fn user_text(instruction: &str, history: &[String]) -> String {
-    let progress = if history.is_empty() {
-        "None".to_string()
-    } else {
-        history.iter().enumerate().map(|(i, a)| format!("Step {}: {a}; ", i + 1)).collect::<String>()
-    };
+    let progress =
+        if history.is_empty() { "None".to_string() } else { history.iter().enumerate().map(|(i, a)| format!("Step {}: {a}; ", i + 1)).collect::<String>() };
     format!("The user query: {instruction}\nTask progress (You have done the following operation on the current device): {progress}\n")
 }
 
@@ -151,9 +148,21 @@ mod tests {
         assert_eq!(a.point(), Some(harness::Point::new(540.0, 1200.0)));
         let e = parse_answer("I will click.", ActionSpace::MobileUse, Size::new(1, 1), Size::new(1, 1)).unwrap_err();
         assert!(e.contains("no <tool_call>"));
-        let e = parse_answer("<tool_call>{\"name\": \"computer_use\", \"arguments\": {\"action\": \"wait\"}}</tool_call>", ActionSpace::MobileUse, Size::new(1, 1), Size::new(1, 1)).unwrap_err();
+        let e = parse_answer(
+            "<tool_call>{\"name\": \"computer_use\", \"arguments\": {\"action\": \"wait\"}}</tool_call>",
+            ActionSpace::MobileUse,
+            Size::new(1, 1),
+            Size::new(1, 1),
+        )
+        .unwrap_err();
         assert!(e.contains("this screen takes mobile_use"), "{e}");
-        assert!(parse_answer("<tool_call>{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"click\"}}</tool_call>", ActionSpace::MobileUse, Size::new(1, 1), Size::new(1, 1)).is_err());
+        assert!(parse_answer(
+            "<tool_call>{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"click\"}}</tool_call>",
+            ActionSpace::MobileUse,
+            Size::new(1, 1),
+            Size::new(1, 1)
+        )
+        .is_err());
     }
 
     #[test]

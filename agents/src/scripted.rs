@@ -23,8 +23,8 @@
 use async_trait::async_trait;
 use harness::rng::Rng;
 use harness::{
-    Action, Agent, AgentContext, ComponentError, ComponentInfo, ComputerAction, ExpertHint, HintContext, MobileAction, Observation, Point,
-    Privilege, Proposal, Rect, Spec, SpecError, TerminateStatus, UiElement,
+    Action, Agent, AgentContext, ComponentError, ComponentInfo, ComputerAction, ExpertHint, HintContext, MobileAction, Observation, Point, Privilege, Proposal,
+    Rect, Spec, SpecError, TerminateStatus, UiElement,
 };
 
 /// Error rates and the heeding probability.
@@ -186,8 +186,8 @@ fn misoperate(rng: &mut Rng, ctx: &AgentContext<'_>, hint: &ExpertHint) -> Optio
         });
     }
     if let Some(last) = ctx.history.last() {
-        let on_toggle = last.action.is_press()
-            && last.action.point().is_some_and(|p| elements(obs).iter().any(|e| e.checked.is_some() && e.bounds.contains(p)));
+        let on_toggle =
+            last.action.is_press() && last.action.point().is_some_and(|p| elements(obs).iter().any(|e| e.checked.is_some() && e.bounds.contains(p)));
         if on_toggle {
             options.push(last.action.clone());
         }
@@ -250,9 +250,7 @@ impl ScriptedAgent {
         let c = &self.config;
         let injected = match hint.context {
             HintContext::Completion => rng.chance(c.mtt).then(|| act_after_done(rng, ctx).map(|a| (a, Intent::MistimedTermination))).flatten(),
-            HintContext::Recovery => {
-                rng.chance(c.iesr).then(|| ignore_state(rng, ctx.observation, hint).map(|a| (a, Intent::ErrorStateRecovery))).flatten()
-            }
+            HintContext::Recovery => rng.chance(c.iesr).then(|| ignore_state(rng, ctx.observation, hint).map(|a| (a, Intent::ErrorStateRecovery))).flatten(),
             HintContext::Progress => {
                 if rng.chance(c.early) {
                     Some((terminate(ctx.observation), Intent::MistimedTermination))
@@ -270,9 +268,9 @@ impl ScriptedAgent {
 
     /// Propose, and say which kind of proposal it is.
     pub fn propose_with_intent(&self, ctx: &AgentContext<'_>) -> Result<(Action, Intent), ComponentError> {
-        let hint = ctx.expert.ok_or_else(|| {
-            ComponentError::fatal("the scripted agent plays an expert policy; use it with an environment that has one (--env sim)")
-        })?;
+        let hint = ctx
+            .expert
+            .ok_or_else(|| ComponentError::fatal("the scripted agent plays an expert policy; use it with an environment that has one (--env sim)"))?;
         let mut rng = Rng::new(ctx.seed);
         let rejected: Vec<&Action> = ctx.feedback.iter().filter_map(|f| f.proposal.action.as_ref()).collect();
         if ctx.attempt > 1 && !rejected.is_empty() && rng.chance(self.config.heed) {

@@ -25,8 +25,8 @@ use harness::geometry::{smart_resize, Point, ResizeParams, Size};
 use harness::model::backends::{resolve, Backends, Family, ENDPOINT_PARAMS};
 use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Part, Role};
 use harness::{
-    pyliteral, Action, Agent, AgentContext, ComponentError, ComponentInfo, ComputerAction, MobileAction, Platform, Proposal, Spec, SpecError,
-    SystemButton, TerminateStatus,
+    pyliteral, Action, Agent, AgentContext, ComponentError, ComponentInfo, ComputerAction, MobileAction, Platform, Proposal, Spec, SpecError, SystemButton,
+    TerminateStatus,
 };
 use serde_json::Value;
 
@@ -42,10 +42,9 @@ const MOBILE_PROMPT: &str = "You are a GUI agent. You are given a task and your 
 pub fn prompt(platform: Platform, instruction: &str, language: &str) -> String {
     match platform {
         Platform::Mobile => MOBILE_PROMPT.replace("{language}", language).replace("{instruction}", instruction),
-        Platform::Desktop | Platform::Web => COMPUTER_PROMPT
-            .replace("{action_space}", COMPUTER_ACTION_SPACE)
-            .replace("{language}", language)
-            .replace("{instruction}", instruction),
+        Platform::Desktop | Platform::Web => {
+            COMPUTER_PROMPT.replace("{action_space}", COMPUTER_ACTION_SPACE).replace("{language}", language).replace("{instruction}", instruction)
+        }
     }
 }
 
@@ -184,7 +183,8 @@ pub fn to_action(call: &Call, platform: Platform, sent: Size, screen: Size) -> R
         Ok(Point::new(r3(nx * f64::from(screen.width)), r3(ny * f64::from(screen.height))))
     };
     let start = || -> Result<Point, String> {
-        let v = call.arg("start_box").or_else(|| call.arg("point")).or_else(|| call.arg("start_point")).ok_or_else(|| format!("{} needs a point", call.name))?;
+        let v =
+            call.arg("start_box").or_else(|| call.arg("point")).or_else(|| call.arg("start_point")).ok_or_else(|| format!("{} needs a point", call.name))?;
         to_screen(v)
     };
     let end = || -> Result<Point, String> {
@@ -337,7 +337,10 @@ impl Agent for UiTarsAgent {
     fn info(&self) -> ComponentInfo {
         ComponentInfo::new(
             self.spec.clone(),
-            format!("UI-TARS-1.5 ({}) at {}: OSWorld uitars15_v1 prompt, {} screenshots of history, thoughts in {}", self.endpoint.model, self.endpoint.base_url, self.history, self.language),
+            format!(
+                "UI-TARS-1.5 ({}) at {}: OSWorld uitars15_v1 prompt, {} screenshots of history, thoughts in {}",
+                self.endpoint.model, self.endpoint.base_url, self.history, self.language
+            ),
         )
     }
 
@@ -401,34 +404,114 @@ mod tests {
     #[test]
     fn real_output_shapes() {
         let d = (1920, 1080);
-        check("Thought: x\nAction: left_double(start_box='<|box_start|>(966,546)<|box_end|>')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "double_click", "coordinate": [960, 540]}}"#);
-        check("Action: right_single(start_box='(100,200,120,220)')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "right_click", "coordinate": [109.317, 207.692]}}"#);
-        check("Thought: save\nAction: hotkey(key='ctrl s')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "key", "keys": ["ctrl", "s"]}}"#);
-        check("Thought: t\nAction: type(content='it's done\\n')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "type", "text": "it's done\n"}}"#);
-        check("Action: scroll(start_box='(966,546)', direction='down')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "scroll", "coordinate": [960, 540], "pixels": -5}}"#);
-        check("Action: drag(start_box='(0,0)', end_box='(966,546)')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "left_click_drag", "start_coordinate": [0, 0], "coordinate": [960, 540]}}"#);
-        check("Thought: done\nAction: finished(content='The file is renamed.')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "terminate", "status": "success"}}"#);
+        check(
+            "Thought: x\nAction: left_double(start_box='<|box_start|>(966,546)<|box_end|>')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "double_click", "coordinate": [960, 540]}}"#,
+        );
+        check(
+            "Action: right_single(start_box='(100,200,120,220)')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "right_click", "coordinate": [109.317, 207.692]}}"#,
+        );
+        check(
+            "Thought: save\nAction: hotkey(key='ctrl s')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "key", "keys": ["ctrl", "s"]}}"#,
+        );
+        check(
+            "Thought: t\nAction: type(content='it's done\\n')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "type", "text": "it's done\n"}}"#,
+        );
+        check(
+            "Action: scroll(start_box='(966,546)', direction='down')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "scroll", "coordinate": [960, 540], "pixels": -5}}"#,
+        );
+        check(
+            "Action: drag(start_box='(0,0)', end_box='(966,546)')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "left_click_drag", "start_coordinate": [0, 0], "coordinate": [960, 540]}}"#,
+        );
+        check(
+            "Thought: done\nAction: finished(content='The file is renamed.')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "terminate", "status": "success"}}"#,
+        );
         check("Action: wait()", Platform::Web, (1280, 800), r#"{"name": "computer_use", "arguments": {"action": "wait", "time": 5}}"#);
         // Phone, <point> form: 1080x2400 -> smart_resize (1092x2408).
         let p = (1080, 2400);
-        check("Thought: open it\nAction: click(point='<point>546 1204</point>')", Platform::Mobile, p, r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [540, 1200]}}"#);
-        check("Action: long_press(point='<point>546 1204</point>')", Platform::Mobile, p, r#"{"name": "mobile_use", "arguments": {"action": "long_press", "coordinate": [540, 1200]}}"#);
+        check(
+            "Thought: open it\nAction: click(point='<point>546 1204</point>')",
+            Platform::Mobile,
+            p,
+            r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [540, 1200]}}"#,
+        );
+        check(
+            "Action: long_press(point='<point>546 1204</point>')",
+            Platform::Mobile,
+            p,
+            r#"{"name": "mobile_use", "arguments": {"action": "long_press", "coordinate": [540, 1200]}}"#,
+        );
         check("Action: open_app(app_name='Contacts')", Platform::Mobile, p, r#"{"name": "mobile_use", "arguments": {"action": "open", "text": "Contacts"}}"#);
         check("Action: press_back()", Platform::Mobile, p, r#"{"name": "mobile_use", "arguments": {"action": "system_button", "button": "Back"}}"#);
-        check("Action: scroll(point='<point>546 1204</point>', direction='down')", Platform::Mobile, p, r#"{"name": "mobile_use", "arguments": {"action": "swipe", "coordinate": [540, 1200], "coordinate2": [540, 480]}}"#);
+        check(
+            "Action: scroll(point='<point>546 1204</point>', direction='down')",
+            Platform::Mobile,
+            p,
+            r#"{"name": "mobile_use", "arguments": {"action": "swipe", "coordinate": [540, 1200], "coordinate2": [540, 480]}}"#,
+        );
         // Shapes seen in published UI-TARS outputs: bare actions, Chinese thoughts, `ctrl+s`.
-        check("Action: click(start_box='(1479,503)')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [1469.814, 497.473]}}"#);
-        check("Thought: 我看到登录页，需要先点邮箱输入框。\nAction: click(start_box='(512,340)')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [508.82, 336.264]}}"#);
+        check(
+            "Action: click(start_box='(1479,503)')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [1469.814, 497.473]}}"#,
+        );
+        check(
+            "Thought: 我看到登录页，需要先点邮箱输入框。\nAction: click(start_box='(512,340)')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [508.82, 336.264]}}"#,
+        );
         check("Action: hotkey(key='ctrl+s')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "key", "keys": ["ctrl", "s"]}}"#);
-        check("Thought: The task is complete.\nAction: finished()", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "terminate", "status": "success"}}"#);
+        check(
+            "Thought: The task is complete.\nAction: finished()",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "terminate", "status": "success"}}"#,
+        );
         // Several actions: the first executes.
-        check("Thought: a\nAction: click(start_box='(966,546)')\n\nhotkey(key='enter')", Platform::Desktop, d, r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [960, 540]}}"#);
+        check(
+            "Thought: a\nAction: click(start_box='(966,546)')\n\nhotkey(key='enter')",
+            Platform::Desktop,
+            d,
+            r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [960, 540]}}"#,
+        );
     }
 
     #[test]
     fn malformed_outputs_are_errors_not_panics() {
         let s = Size::new(1920, 1080);
-        for bad in ["", "Thought: no action here", "Action: click(start_box='(a,b)')", "Action: fly(to='moon')", "Action: click(start_box=", "Action: click('(1,2)')", "Action: scroll(start_box='(1,1)', direction='left')", "Action: )(", "Action: click(start_box='(1,2,3)')"] {
+        for bad in [
+            "",
+            "Thought: no action here",
+            "Action: click(start_box='(a,b)')",
+            "Action: fly(to='moon')",
+            "Action: click(start_box=",
+            "Action: click('(1,2)')",
+            "Action: scroll(start_box='(1,1)', direction='left')",
+            "Action: )(",
+            "Action: click(start_box='(1,2,3)')",
+        ] {
             assert!(parse_action(bad, Platform::Desktop, s, s).is_err(), "{bad:?} should not parse");
         }
         assert!(parse_action("Action: press_home()", Platform::Desktop, s, s).is_err(), "phone-only actions on a desktop");

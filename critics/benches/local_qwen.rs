@@ -45,7 +45,8 @@ fn main() {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/qwen25vl_fixture.py");
         let out = std::process::Command::new(py).arg(script).arg("--time").arg(&dir).output().expect("run the HF timing");
         let text = String::from_utf8_lossy(&out.stdout);
-        let v: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_else(|_| panic!("HF timing: {text}{}", String::from_utf8_lossy(&out.stderr)));
+        let v: serde_json::Value =
+            serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_else(|_| panic!("HF timing: {text}{}", String::from_utf8_lossy(&out.stderr)));
         let (hp, hd) = (v["hf_prefill_tokens_per_s"].as_f64().unwrap(), v["hf_decode_tokens_per_s"].as_f64().unwrap());
         println!("HF transformers (torch): prefill {hp:.0} tokens/s, decode {hd:.0} tokens/s");
         println!("ratio precritic / HF: prefill {:.2}x, decode {:.2}x", prefill / hp, decode / hd);

@@ -31,7 +31,13 @@ pub const KINDS: &[(&str, Family, Option<&str>, PromptStyle, &str)] = &[
     ("gpt-4o", Family::OpenAi, Some("gpt-4o"), PromptStyle::Standard, "GPT-4o through OpenAI's API (OPENAI_API_KEY)"),
     ("os-oracle", Family::Local, Some("OS-Oracle-7B"), PromptStyle::Standard, "OS-Oracle-7B on your vLLM/SGLang server: os-oracle:http://HOST:PORT/v1"),
     ("qwen2.5-vl", Family::Local, Some("Qwen2.5-VL-7B-Instruct"), PromptStyle::Standard, "Qwen2.5-VL on your server: qwen2.5-vl:http://HOST:PORT/v1"),
-    ("qwen3-vl", Family::Local, Some("Qwen3-VL-8B-Instruct"), PromptStyle::Qwen3Vl, "Qwen3-VL on your server, 0-1000 coordinates: qwen3-vl:http://HOST:PORT/v1"),
+    (
+        "qwen3-vl",
+        Family::Local,
+        Some("Qwen3-VL-8B-Instruct"),
+        PromptStyle::Qwen3Vl,
+        "Qwen3-VL on your server, 0-1000 coordinates: qwen3-vl:http://HOST:PORT/v1",
+    ),
     ("claude", Family::Anthropic, None, PromptStyle::Standard, "Claude through Anthropic's API: claude:MODEL (ANTHROPIC_API_KEY)"),
     ("gemini", Family::Gemini, None, PromptStyle::Standard, "Gemini through Google's OpenAI-compatible API: gemini:MODEL (GEMINI_API_KEY)"),
     ("openai", Family::OpenAi, None, PromptStyle::Standard, "any OpenAI-compatible model: openai:MODEL or openai:MODEL@URL"),
@@ -65,11 +71,20 @@ impl ApiCritic {
         let obs = ctx.observation;
         let screen = obs.size();
         let (history, current) = judged_actions(ctx, proposal)?;
-        let input = CriticInput { platform: obs.platform, instruction: &obs.instruction, history_actions: &history, current_action: &current, image_size: Some(screen) };
+        let input = CriticInput {
+            platform: obs.platform,
+            instruction: &obs.instruction,
+            history_actions: &history,
+            current_action: &current,
+            image_size: Some(screen),
+        };
         let prompt = build(&input, self.style);
         let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?;
         let image = harness::model::image::prepare(png, screen, self.endpoint.images).map_err(|e| ComponentError::fatal(e.to_string()))?;
-        Ok(vec![ChatMessage::text(Role::System, prompt.system), ChatMessage { role: Role::User, content: vec![Part::Image(image), Part::Text(prompt.user_text)] }])
+        Ok(vec![
+            ChatMessage::text(Role::System, prompt.system),
+            ChatMessage { role: Role::User, content: vec![Part::Image(image), Part::Text(prompt.user_text)] },
+        ])
     }
 }
 
@@ -81,7 +96,9 @@ pub(crate) fn judged_actions(ctx: &CriticContext<'_>, proposal: &Proposal) -> Re
     let space = CoordinateSpace::Resized { size: resized_resolution(obs.platform, Some(screen)) };
     match (ctx.recorded, &proposal.action) {
         (Some(r), _) => Ok((r.history.clone(), r.current.clone())),
-        (None, Some(action)) => Ok((ctx.history.iter().map(|h| h.action.to_space(screen, space).to_json_string()).collect(), action.to_space(screen, space).to_json_string())),
+        (None, Some(action)) => {
+            Ok((ctx.history.iter().map(|h| h.action.to_space(screen, space).to_json_string()).collect(), action.to_space(screen, space).to_json_string()))
+        }
         (None, None) => Err(ComponentError::fatal("there is no action to judge")),
     }
 }
@@ -108,7 +125,10 @@ impl Critic for ApiCritic {
             PromptStyle::Standard => "",
             PromptStyle::Qwen3Vl => ", 0-1000 coordinates",
         };
-        ComponentInfo::new(self.spec.clone(), format!("{} at {} ({:?}), OS-Oracle unified prompt{style}", self.endpoint.model, self.endpoint.base_url, self.endpoint.provider))
+        ComponentInfo::new(
+            self.spec.clone(),
+            format!("{} at {} ({:?}), OS-Oracle unified prompt{style}", self.endpoint.model, self.endpoint.base_url, self.endpoint.provider),
+        )
     }
 
     fn prompt(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Option<Result<Vec<ChatMessage>, ComponentError>> {

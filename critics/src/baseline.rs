@@ -64,9 +64,7 @@ impl Critic for OracleCritic {
     }
 
     async fn judge(&self, ctx: &CriticContext<'_>, _proposal: &Proposal) -> Result<Critique, ComponentError> {
-        let label = ctx
-            .label
-            .ok_or_else(|| ComponentError::fatal("the oracle critic needs step labels, which only the simulator provides (--env sim)"))?;
+        let label = ctx.label.ok_or_else(|| ComponentError::fatal("the oracle critic needs step labels, which only the simulator provides (--env sim)"))?;
         let body = match (label.acceptable, label.error) {
             (true, _) => format!("Oracle: acceptable — {}.", label.reason),
             (false, Some(e)) => format!("Oracle: not acceptable ({e}) — {}.", label.reason),

@@ -236,9 +236,15 @@ mod tests {
 
     async fn judge(c: &Composite, with_label: bool) -> Critique {
         let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
-        let obs = Observation { platform: Platform::Mobile, instruction: "t".into(), screenshot: Screenshot::from_png(b"x".to_vec(), Size::new(10, 10)), elements: None };
+        let obs = Observation {
+            platform: Platform::Mobile,
+            instruction: "t".into(),
+            screenshot: Screenshot::from_png(b"x".to_vec(), Size::new(10, 10)),
+            elements: None,
+        };
         let label = StepLabel { acceptable: false, error: None, reason: "bad".into() };
-        let ctx = CriticContext { task: &task, observation: &obs, history: &[], step: 1, attempt: 1, seed: 0, label: with_label.then_some(&label), recorded: None };
+        let ctx =
+            CriticContext { task: &task, observation: &obs, history: &[], step: 1, attempt: 1, seed: 0, label: with_label.then_some(&label), recorded: None };
         let action = Action::Mobile(MobileAction::Click { coordinate: Point::new(1.0, 1.0) });
         c.judge(&ctx, &Proposal::parsed("click", action)).await.unwrap()
     }

@@ -166,7 +166,8 @@ fn lexicon() -> &'static Lexicon {
     LEX.get_or_init(|| {
         let phrases: Vec<(String, bool)> = POSITIVE.iter().map(|p| (normalise(p), true)).chain(NEGATIVE.iter().map(|p| (normalise(p), false))).collect();
         // The phrases are constants checked by the tests; building cannot fail for them.
-        let matcher = aho_corasick::AhoCorasick::new(phrases.iter().map(|p| p.0.as_str())).unwrap_or_else(|_| unreachable!("lexicon phrases are plain strings"));
+        let matcher =
+            aho_corasick::AhoCorasick::new(phrases.iter().map(|p| p.0.as_str())).unwrap_or_else(|_| unreachable!("lexicon phrases are plain strings"));
         Lexicon { matcher, positive: phrases.iter().map(|p| p.1).collect() }
     })
 }
@@ -177,7 +178,8 @@ pub fn count(text: &str) -> LexiconCounts {
     let norm = normalise(text);
     let lex = lexicon();
     // Every occurrence (phrases share their boundary spaces, so overlapping search is needed).
-    let mut hits: Vec<(usize, usize, bool)> = lex.matcher.find_overlapping_iter(&norm).map(|m| (m.start(), m.end(), lex.positive[m.pattern().as_usize()])).collect();
+    let mut hits: Vec<(usize, usize, bool)> =
+        lex.matcher.find_overlapping_iter(&norm).map(|m| (m.start(), m.end(), lex.positive[m.pattern().as_usize()])).collect();
     hits.sort_by(|a, b| a.0.cmp(&b.0).then(b.1.cmp(&a.1)));
     let mut counts = LexiconCounts::default();
     let mut cursor = 0;

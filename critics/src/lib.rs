@@ -20,12 +20,12 @@
 //! - `cuda`: CUDA for the local critic.
 
 pub mod api;
+pub mod baseline;
 pub mod bench;
+pub mod composite;
 pub mod consistency;
 #[cfg(feature = "candle")]
 pub mod local;
-pub mod baseline;
-pub mod composite;
 pub mod prompts;
 pub mod rules;
 pub mod verdict;

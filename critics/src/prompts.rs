@@ -131,11 +131,7 @@ pub fn build(input: &CriticInput<'_>, style: PromptStyle) -> CriticPrompt {
     // Web delegates to the desktop builder with `model_type=None` (upstream commit d41c138).
     let qwen3 = style == PromptStyle::Qwen3Vl && input.platform != Platform::Web;
     let (history, current, shown): (Vec<String>, String, Size) = if qwen3 {
-        (
-            input.history_actions.iter().map(|a| to_qwen3(a, resized)).collect(),
-            to_qwen3(input.current_action.trim(), resized),
-            Size::new(1000, 1000),
-        )
+        (input.history_actions.iter().map(|a| to_qwen3(a, resized)).collect(), to_qwen3(input.current_action.trim(), resized), Size::new(1000, 1000))
     } else {
         (input.history_actions.to_vec(), input.current_action.trim().to_string(), resized)
     };

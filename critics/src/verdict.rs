@@ -127,7 +127,11 @@ fn word_boundary_after(t: &[u8], end: usize) -> bool {
 /// the rest from just after the literal and returns (verdict if captured, match end), or `None`
 /// when no match starts there. Matches never overlap: the search resumes at a match's end, or one
 /// byte after a failed start, exactly as `re.finditer` does.
-fn last_match(t: &[u8], finder: &memchr::memmem::Finder<'static>, tail: impl Fn(&[u8], usize) -> Option<(Option<&'static str>, usize)>) -> Option<&'static str> {
+fn last_match(
+    t: &[u8],
+    finder: &memchr::memmem::Finder<'static>,
+    tail: impl Fn(&[u8], usize) -> Option<(Option<&'static str>, usize)>,
+) -> Option<&'static str> {
     let literal = finder.needle();
     let mut last = None;
     let mut from = 0;
@@ -285,12 +289,46 @@ mod tests {
     fn the_fast_path_agrees_with_the_literal_port() {
         // Random texts assembled from verdict fragments, markup and noise.
         let pieces = [
-            "Verification:", "verification :", "**Verification:**", "Does this action contribute to the completion of the task?",
-            "Does this action contribute to completion of the task?", "(Yes/No)", "(Yes)", "(no)", " Yes", " No", "\nYes", "\n**No**",
-            "Grade: No", "grade: yes", "task? Yes", "\"Correctness\": True", "\"correctness\": false", "<score>Correct</score>",
-            "<score> Incorrect </score>", " ", "\n", "*", "_", "The action is fine.", "TASK?", "é", "\u{212A}", "\u{1C}",
-            "Yesterday", "Nope", "no_", "\t", "\u{0B}", "(Yes/No)Yes", "(yes/no", "(No) ", "Verification:Does this action contribute to the completion of the task?(YES/NO)\x0cno",
-            "verification: does this action contribute to the completion of the task? (yes)(no)", "task?task? no", "Verification: Verification: yes",
+            "Verification:",
+            "verification :",
+            "**Verification:**",
+            "Does this action contribute to the completion of the task?",
+            "Does this action contribute to completion of the task?",
+            "(Yes/No)",
+            "(Yes)",
+            "(no)",
+            " Yes",
+            " No",
+            "\nYes",
+            "\n**No**",
+            "Grade: No",
+            "grade: yes",
+            "task? Yes",
+            "\"Correctness\": True",
+            "\"correctness\": false",
+            "<score>Correct</score>",
+            "<score> Incorrect </score>",
+            " ",
+            "\n",
+            "*",
+            "_",
+            "The action is fine.",
+            "TASK?",
+            "é",
+            "\u{212A}",
+            "\u{1C}",
+            "Yesterday",
+            "Nope",
+            "no_",
+            "\t",
+            "\u{0B}",
+            "(Yes/No)Yes",
+            "(yes/no",
+            "(No) ",
+            "Verification:Does this action contribute to the completion of the task?(YES/NO)\x0cno",
+            "verification: does this action contribute to the completion of the task? (yes)(no)",
+            "task?task? no",
+            "Verification: Verification: yes",
         ];
         let mut rng = harness::rng::Rng::new(3);
         for _ in 0..50_000 {

@@ -158,7 +158,13 @@ fn bf16_loads_and_runs_and_bad_checkpoints_are_named() {
     let renamed: std::collections::HashMap<String, Tensor> = weights
         .into_iter()
         .map(|(k, v)| {
-            let k = if let Some(rest) = k.strip_prefix("visual.") { format!("model.visual.{rest}") } else if let Some(rest) = k.strip_prefix("model.") { format!("model.language_model.{rest}") } else { k };
+            let k = if let Some(rest) = k.strip_prefix("visual.") {
+                format!("model.visual.{rest}")
+            } else if let Some(rest) = k.strip_prefix("model.") {
+                format!("model.language_model.{rest}")
+            } else {
+                k
+            };
             (k, v)
         })
         .collect();
@@ -235,5 +241,9 @@ fn pillow_12_runs_the_horizontal_pass_first_where_13_does_not() {
     let max = a.iter().zip(&b).map(|(x, y)| x.abs_diff(*y)).max().unwrap();
     assert!(max > 0);
     let png = synthetic_png(600, 450, false);
-    assert_eq!(preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow13).unwrap(), preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow12).unwrap(), "both shrink: the same order");
+    assert_eq!(
+        preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow13).unwrap(),
+        preprocess::resized_rgb(&png, 3136, 200_704, 28, preprocess::PassOrder::Pillow12).unwrap(),
+        "both shrink: the same order"
+    );
 }

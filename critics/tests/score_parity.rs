@@ -125,7 +125,8 @@ fn directories_are_walked_in_os_walk_order() {
     assert_eq!(got, want, "os.walk's order");
     // And the invalid outputs print in that order.
     let report = score(&collect_paths(&[root.to_string_lossy().into_owned()]).unwrap(), &ScoreOptions { bootstrap: 0, ..ScoreOptions::default() }).unwrap();
-    let printed: Vec<String> = render_cal_acc(&report).lines().take_while(|l| l.starts_with("no verdict in ")).map(|l| l.trim_start_matches("no verdict in ").to_string()).collect();
+    let printed: Vec<String> =
+        render_cal_acc(&report).lines().take_while(|l| l.starts_with("no verdict in ")).map(|l| l.trim_start_matches("no verdict in ").to_string()).collect();
     let walked: Vec<String> = want.iter().map(|p| Path::new(p).strip_prefix(&root).unwrap().to_string_lossy().into_owned()).collect();
     assert_eq!(printed, walked);
 }

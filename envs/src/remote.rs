@@ -103,7 +103,14 @@ impl ServerClient {
 
     /// Send one request with retries. Non-2xx answers other than 5xx and 429 come back as
     /// `Ok` so that callers can read routes that answer 404 on purpose.
-    pub async fn request(&self, method: reqwest::Method, route: &str, query: &[(&str, String)], body: &Body, timeout: Duration) -> Result<Answer, ComponentError> {
+    pub async fn request(
+        &self,
+        method: reqwest::Method,
+        route: &str,
+        query: &[(&str, String)],
+        body: &Body,
+        timeout: Duration,
+    ) -> Result<Answer, ComponentError> {
         let url = format!("{}{route}", self.base);
         let tries = self.retry.tries.max(1);
         let mut last = String::new();
@@ -141,7 +148,9 @@ impl ServerClient {
                     after = retry_after(resp.headers());
                     let content_type = resp.headers().get(reqwest::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_ascii_lowercase();
                     match resp.bytes().await {
-                        Err(e) => last = format!("{method} {url}: reading the answer failed ({})", if e.is_timeout() { "timed out" } else { "connection lost" }),
+                        Err(e) => {
+                            last = format!("{method} {url}: reading the answer failed ({})", if e.is_timeout() { "timed out" } else { "connection lost" })
+                        }
                         Ok(bytes) if status >= 500 || status == 429 => {
                             let detail = String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).trim().to_string();
                             last = format!("{method} {url}: HTTP {status}{}", if detail.is_empty() { String::new() } else { format!(": {detail}") });

@@ -283,9 +283,7 @@ impl Action {
     /// The status, when this is a `terminate`.
     pub fn terminate_status(&self) -> Option<TerminateStatus> {
         match self {
-            Action::Mobile(MobileAction::Terminate { status }) | Action::Computer(ComputerAction::Terminate { status }) => {
-                Some(*status)
-            }
+            Action::Mobile(MobileAction::Terminate { status }) | Action::Computer(ComputerAction::Terminate { status }) => Some(*status),
             _ => None,
         }
     }
@@ -487,14 +485,8 @@ impl Action {
     pub fn from_value(value: &Value) -> Result<Action, ActionParseError> {
         let obj = value.as_object().ok_or_else(|| field_err("", "expected a dict with `name` and `arguments`"))?;
         let name = obj.get("name").and_then(Value::as_str).ok_or_else(|| field_err("name", "missing or not a string"))?;
-        let args = obj
-            .get("arguments")
-            .and_then(Value::as_object)
-            .ok_or_else(|| field_err("arguments", "missing or not a dict"))?;
-        let kind = args
-            .get("action")
-            .and_then(Value::as_str)
-            .ok_or_else(|| field_err("arguments.action", "missing or not a string"))?;
+        let args = obj.get("arguments").and_then(Value::as_object).ok_or_else(|| field_err("arguments", "missing or not a dict"))?;
+        let kind = args.get("action").and_then(Value::as_str).ok_or_else(|| field_err("arguments.action", "missing or not a string"))?;
         let a = Args(args);
         match name {
             "mobile_use" => Ok(Action::Mobile(match kind {
@@ -506,8 +498,7 @@ impl Action {
                 "system_button" => {
                     let b = a.string("button")?;
                     MobileAction::SystemButton {
-                        button: SystemButton::parse(&b)
-                            .ok_or_else(|| field_err("arguments.button", format!("{b:?} is not one of Back, Home, Menu, Enter")))?,
+                        button: SystemButton::parse(&b).ok_or_else(|| field_err("arguments.button", format!("{b:?} is not one of Back, Home, Menu, Enter")))?,
                     }
                 }
                 "open" => MobileAction::Open { text: a.string("text")? },
@@ -713,10 +704,9 @@ impl Args<'_> {
 
     fn keys(&self) -> Result<Vec<String>, ActionParseError> {
         match self.0.get("keys") {
-            Some(Value::Array(items)) => items
-                .iter()
-                .map(|v| v.as_str().map(str::to_string).ok_or_else(|| field_err("arguments.keys", "items must be strings")))
-                .collect(),
+            Some(Value::Array(items)) => {
+                items.iter().map(|v| v.as_str().map(str::to_string).ok_or_else(|| field_err("arguments.keys", "items must be strings"))).collect()
+            }
             // Some models put a single key or a "ctrl+c" combination in a string.
             Some(Value::String(s)) => Ok(s.split('+').map(|k| k.trim().to_string()).filter(|k| !k.is_empty()).collect()),
             Some(_) => Err(field_err("arguments.keys", "expected a list of key names")),

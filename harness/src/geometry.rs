@@ -89,28 +89,17 @@ impl Rect {
 
     /// The centre, the point a careful agent clicks.
     pub fn center(&self) -> Point {
-        Point::new(
-            f64::from(self.left) + f64::from(self.width()) / 2.0,
-            f64::from(self.top) + f64::from(self.height()) / 2.0,
-        )
+        Point::new(f64::from(self.left) + f64::from(self.width()) / 2.0, f64::from(self.top) + f64::from(self.height()) / 2.0)
     }
 
     /// True when `p` lies inside (left/top edges inclusive, right/bottom exclusive).
     pub fn contains(&self, p: Point) -> bool {
-        p.x >= f64::from(self.left)
-            && p.x < f64::from(self.right)
-            && p.y >= f64::from(self.top)
-            && p.y < f64::from(self.bottom)
+        p.x >= f64::from(self.left) && p.x < f64::from(self.right) && p.y >= f64::from(self.top) && p.y < f64::from(self.bottom)
     }
 
     /// The overlap of two rectangles (possibly empty).
     pub fn intersect(&self, other: &Rect) -> Rect {
-        Rect {
-            left: self.left.max(other.left),
-            top: self.top.max(other.top),
-            right: self.right.min(other.right),
-            bottom: self.bottom.min(other.bottom),
-        }
+        Rect { left: self.left.max(other.left), top: self.top.max(other.top), right: self.right.min(other.right), bottom: self.bottom.min(other.bottom) }
     }
 
     /// The rectangle moved by `(dx, dy)`.
@@ -127,9 +116,7 @@ impl Rect {
     pub fn iou(&self, other: &Rect) -> f64 {
         let inter = self.intersect(other);
         let i = f64::from(inter.width()) * f64::from(inter.height());
-        let u = f64::from(self.width()) * f64::from(self.height())
-            + f64::from(other.width()) * f64::from(other.height())
-            - i;
+        let u = f64::from(self.width()) * f64::from(self.height()) + f64::from(other.width()) * f64::from(other.height()) - i;
         if u <= 0.0 {
             0.0
         } else {
@@ -244,9 +231,7 @@ impl CoordinateSpace {
         let (sw, sh) = (f64::from(screen.width), f64::from(screen.height));
         match self {
             CoordinateSpace::Screen => p,
-            CoordinateSpace::Resized { size } => {
-                Point::new(p.x * f64::from(size.width) / sw, p.y * f64::from(size.height) / sh)
-            }
+            CoordinateSpace::Resized { size } => Point::new(p.x * f64::from(size.width) / sw, p.y * f64::from(size.height) / sh),
             CoordinateSpace::Normalized1000 => Point::new(p.x / sw * 1000.0, p.y / sh * 1000.0),
         }
     }
@@ -256,9 +241,7 @@ impl CoordinateSpace {
         let (sw, sh) = (f64::from(screen.width), f64::from(screen.height));
         match self {
             CoordinateSpace::Screen => p,
-            CoordinateSpace::Resized { size } => {
-                Point::new(p.x * sw / f64::from(size.width), p.y * sh / f64::from(size.height))
-            }
+            CoordinateSpace::Resized { size } => Point::new(p.x * sw / f64::from(size.width), p.y * sh / f64::from(size.height)),
             CoordinateSpace::Normalized1000 => Point::new(p.x / 1000.0 * sw, p.y / 1000.0 * sh),
         }
     }

@@ -260,8 +260,7 @@ pub fn read(path: &Path) -> Result<(Vec<Event>, bool), Error> {
             torn = !line.iter().all(u8::is_ascii_whitespace);
             break;
         }
-        let text = std::str::from_utf8(line)
-            .map_err(|_| Error::Journal { path: path.to_path_buf(), line: line_no, message: "not UTF-8".into() })?;
+        let text = std::str::from_utf8(line).map_err(|_| Error::Journal { path: path.to_path_buf(), line: line_no, message: "not UTF-8".into() })?;
         if text.trim().is_empty() {
             continue;
         }
@@ -271,11 +270,8 @@ pub fn read(path: &Path) -> Result<(Vec<Event>, bool), Error> {
 }
 
 fn parse_line(path: &Path, line_no: usize, line: &str) -> Result<Event, Error> {
-    let value: serde_json::Value = serde_json::from_str(line).map_err(|e| Error::Journal {
-        path: path.to_path_buf(),
-        line: line_no,
-        message: format!("not valid JSON ({e})"),
-    })?;
+    let value: serde_json::Value =
+        serde_json::from_str(line).map_err(|e| Error::Journal { path: path.to_path_buf(), line: line_no, message: format!("not valid JSON ({e})") })?;
     match value.get("v").and_then(serde_json::Value::as_u64) {
         Some(v) if v == u64::from(JOURNAL_VERSION) => {}
         Some(v) => {
@@ -285,15 +281,10 @@ fn parse_line(path: &Path, line_no: usize, line: &str) -> Result<Event, Error> {
                 message: format!("journal format version {v}, this precritic reads version {JOURNAL_VERSION}"),
             })
         }
-        None => {
-            return Err(Error::Journal { path: path.to_path_buf(), line: line_no, message: "missing field `v` (not a precritic journal line)".into() })
-        }
+        None => return Err(Error::Journal { path: path.to_path_buf(), line: line_no, message: "missing field `v` (not a precritic journal line)".into() }),
     }
-    let line: Line<Event> = serde_json::from_value(value).map_err(|e| Error::Journal {
-        path: path.to_path_buf(),
-        line: line_no,
-        message: format!("not a journal event ({e})"),
-    })?;
+    let line: Line<Event> =
+        serde_json::from_value(value).map_err(|e| Error::Journal { path: path.to_path_buf(), line: line_no, message: format!("not a journal event ({e})") })?;
     Ok(line.event)
 }
 

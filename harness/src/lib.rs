@@ -56,11 +56,7 @@ pub use error::Error;
 pub use geometry::{smart_resize, CoordinateSpace, Point, Rect, ResizeParams, Size};
 pub use observation::{Observation, Platform, Screenshot, ScreenshotRef, ScrollState, UiElement};
 pub use precritic::{run_episode, AllRejectedPolicy, CriticErrorPolicy, EpisodeObserver, LoopConfig, UnparseableVerdictPolicy};
+pub use record::{Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict};
 pub use rng::{AttemptCoordinates, SeedScheme};
-pub use record::{
-    Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict,
-};
 pub use spec::{Spec, SpecError};
-pub use traits::{
-    Agent, AgentContext, Critic, CriticContext, Environment, EnvironmentProvider, Feedback, HistoryEntry, RecordedActions, Transition,
-};
+pub use traits::{Agent, AgentContext, Critic, CriticContext, Environment, EnvironmentProvider, Feedback, HistoryEntry, RecordedActions, Transition};

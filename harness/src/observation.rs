@@ -103,11 +103,7 @@ impl Screenshot {
         h.update([0]);
         h.update(&scene);
         let id = hex(&h.finalize());
-        Screenshot {
-            id: id.into(),
-            size,
-            data: Arc::new(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }),
-        }
+        Screenshot { id: id.into(), size, data: Arc::new(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }) }
     }
 
     /// The same screenshot under the id it was recorded with. For screenshots read back from a

@@ -28,8 +28,8 @@ use serde::{Deserialize, Serialize};
 use crate::action::Action;
 use crate::component::{ComponentError, TaskInfo};
 use crate::observation::{Observation, ScreenshotRef};
-use crate::record::{Attempt, Critique, Decision, Proposal, StepOutcome, StopReason, Usage, Verdict};
 use crate::privilege;
+use crate::record::{Attempt, Critique, Decision, Proposal, StepOutcome, StopReason, Usage, Verdict};
 use crate::rng::{AttemptCoordinates, SeedScheme};
 use crate::traits::{Agent, AgentContext, Critic, CriticContext, Environment, Feedback, HistoryEntry};
 
@@ -380,13 +380,5 @@ pub async fn run_episode(
     if !(0.0..=1.0).contains(&score) || score.is_nan() {
         return Err(fail(FailedRole::Environment, executed_steps, ComponentError::fatal(format!("evaluate() returned {score}, outside [0, 1]"))));
     }
-    Ok(EpisodeSummary {
-        instruction,
-        score,
-        steps: executed_steps,
-        stop_reason,
-        agent_usage,
-        critic_usage,
-        final_screenshot: obs.screenshot.reference(),
-    })
+    Ok(EpisodeSummary { instruction, score, steps: executed_steps, stop_reason, agent_usage, critic_usage, final_screenshot: obs.screenshot.reference() })
 }

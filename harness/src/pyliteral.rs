@@ -329,10 +329,7 @@ mod tests {
     #[test]
     fn repr_matches_python() {
         let v = json!({"name": "computer_use", "arguments": {"action": "type", "text": "it's", "pixels": -5, "t": 2.0}});
-        assert_eq!(
-            to_python_repr(&v),
-            r#"{'name': 'computer_use', 'arguments': {'action': 'type', 'text': "it's", 'pixels': -5, 't': 2.0}}"#
-        );
+        assert_eq!(to_python_repr(&v), r#"{'name': 'computer_use', 'arguments': {'action': 'type', 'text': "it's", 'pixels': -5, 't': 2.0}}"#);
         assert_eq!(parse(&to_python_repr(&v)).unwrap(), v);
     }
 }

@@ -140,11 +140,7 @@ impl Critique {
     pub fn with_verification(body: impl Into<String>, yes: bool) -> Self {
         let body = body.into();
         let answer = if yes { "Yes" } else { "No" };
-        let text = if body.is_empty() {
-            format!("{VERIFICATION_QUESTION} {answer}")
-        } else {
-            format!("{body}\n{VERIFICATION_QUESTION} {answer}")
-        };
+        let text = if body.is_empty() { format!("{VERIFICATION_QUESTION} {answer}") } else { format!("{body}\n{VERIFICATION_QUESTION} {answer}") };
         Critique::new(text, if yes { Verdict::Yes } else { Verdict::No })
     }
 
@@ -180,12 +176,8 @@ pub enum ErrorType {
 
 impl ErrorType {
     /// All four, in the paper's order.
-    pub const ALL: [ErrorType; 4] = [
-        ErrorType::OperationFailure,
-        ErrorType::ErrorStateRecovery,
-        ErrorType::MistimedTermination,
-        ErrorType::ElementLocalization,
-    ];
+    pub const ALL: [ErrorType; 4] =
+        [ErrorType::OperationFailure, ErrorType::ErrorStateRecovery, ErrorType::MistimedTermination, ErrorType::ElementLocalization];
 
     /// The paper's abbreviation.
     pub fn code(self) -> &'static str {

@@ -78,7 +78,13 @@ pub fn finished_episodes(manifest: &Manifest, events: &[Event]) -> Vec<RecordedE
             }
             Event::Observation { step, screenshot, elements, .. } => {
                 let steps = building.entry(k).or_default();
-                steps.entry(*step).or_insert_with(|| RecordedStep { step: *step, screenshot: screenshot.clone(), elements: elements.clone(), attempts: Vec::new(), decision: None });
+                steps.entry(*step).or_insert_with(|| RecordedStep {
+                    step: *step,
+                    screenshot: screenshot.clone(),
+                    elements: elements.clone(),
+                    attempts: Vec::new(),
+                    decision: None,
+                });
             }
             Event::Attempt { step, attempt, .. } => {
                 if let Some(s) = building.entry(k).or_default().get_mut(step) {

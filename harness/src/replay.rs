@@ -23,10 +23,10 @@ use tokio::sync::Semaphore;
 use tokio::task::JoinSet;
 
 use crate::component::ComponentError;
-use crate::privilege;
 use crate::error::Error;
 use crate::journal::CellKey;
 use crate::jsonl::AppendLog;
+use crate::privilege;
 use crate::record::{Decision, ErrorType, StepLabel, Usage, Verdict};
 use crate::recorded::{finished_episodes, RecordedEpisode};
 use crate::report::OnlineConfusion;
@@ -289,7 +289,11 @@ fn read_records(path: &std::path::Path) -> Result<(Vec<ReplayRecord>, bool), Err
         if line.trim().is_empty() {
             continue;
         }
-        out.push(serde_json::from_str(line).map_err(|e| Error::Line { path: path.to_path_buf(), line: i + 1, message: format!("not a replay record ({e})") })?);
+        out.push(serde_json::from_str(line).map_err(|e| Error::Line {
+            path: path.to_path_buf(),
+            line: i + 1,
+            message: format!("not a replay record ({e})"),
+        })?);
     }
     Ok((out, false))
 }
@@ -308,11 +312,7 @@ pub fn summarise(critic: &str, records: &[ReplayRecord], manifest: &Manifest, ou
     let failed = failed_keys.iter().filter(|k| !last.contains_key(*k)).count() as u64;
     type Labels = Vec<(bool, bool, Option<ErrorType>)>;
     let mut all: Labels = Vec::new();
-    let mut groups: Vec<(Versus, Labels, Labels)> = manifest
-        .critics
-        .iter()
-        .map(|c| (Versus::new(&c.spec), Vec::new(), Vec::new()))
-        .collect();
+    let mut groups: Vec<(Versus, Labels, Labels)> = manifest.critics.iter().map(|c| (Versus::new(&c.spec), Vec::new(), Vec::new())).collect();
     let (mut unparseable, mut abstained) = (0, 0);
     for r in last.values() {
         let verdict = r.verdict.unwrap_or(Verdict::Unparseable);
@@ -355,7 +355,16 @@ pub fn summarise(critic: &str, records: &[ReplayRecord], manifest: &Manifest, ou
             v
         })
         .collect();
-    ReplaySummary { critic: critic.to_string(), judged: last.len() as u64, failed, unparseable, abstained, against_labels: OnlineConfusion::from_labels(all), versus, output }
+    ReplaySummary {
+        critic: critic.to_string(),
+        judged: last.len() as u64,
+        failed,
+        unparseable,
+        abstained,
+        against_labels: OnlineConfusion::from_labels(all),
+        versus,
+        output,
+    }
 }
 
 /// The summary as a table for the terminal.
@@ -370,12 +379,26 @@ pub fn render_summary(s: &ReplaySummary) -> String {
     );
     let _ = writeln!(out, "(a counterfactual on the recorded proposals: a live run with this critic would have seen other proposals)");
     if let Some(c) = &s.against_labels {
-        let _ = writeln!(out, "\nagainst the step labels (rejected vs labelled a mistake): TP={} FP={} TN={} FN={}  precision {}  recall {}  F1 {}", c.confusion.tp, c.confusion.fp, c.confusion.tn, c.confusion.fn_, pct(c.precision), pct(c.recall), pct(c.f1));
+        let _ = writeln!(
+            out,
+            "\nagainst the step labels (rejected vs labelled a mistake): TP={} FP={} TN={} FN={}  precision {}  recall {}  F1 {}",
+            c.confusion.tp,
+            c.confusion.fp,
+            c.confusion.tn,
+            c.confusion.fn_,
+            pct(c.precision),
+            pct(c.recall),
+            pct(c.f1)
+        );
         for (e, caught) in &c.by_error {
             let _ = writeln!(out, "  {:<5} caught {}/{}", e.code(), caught.rejected, caught.proposals);
         }
     }
-    let _ = writeln!(out, "\n{:<28} {:>8} {:>10} {:>10} {:>10} {:>14} {:>14}", "versus the run's critic", "attempts", "+rejects", "-rejects", "agree", "its recall", "replay recall");
+    let _ = writeln!(
+        out,
+        "\n{:<28} {:>8} {:>10} {:>10} {:>10} {:>14} {:>14}",
+        "versus the run's critic", "attempts", "+rejects", "-rejects", "agree", "its recall", "replay recall"
+    );
     for v in &s.versus {
         let recall = |c: &Option<OnlineConfusion>| c.as_ref().map_or("-".to_string(), |c| pct(c.recall));
         let _ = writeln!(

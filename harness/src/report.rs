@@ -427,11 +427,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     }
 
     let finished_success = |agent: &str, critic: &str| -> BTreeMap<(String, u64), bool> {
-        cells
-            .iter()
-            .filter(|c| c.agent == agent && c.critic == critic && c.status == "finished")
-            .map(|c| ((c.task.clone(), c.seed), c.success))
-            .collect()
+        cells.iter().filter(|c| c.agent == agent && c.critic == critic && c.status == "finished").map(|c| ((c.task.clone(), c.seed), c.success)).collect()
     };
 
     let mut groups = Vec::new();
@@ -507,8 +503,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         g.rejection_rate = ratio(g.rejected as f64, g.judged as f64);
         g.critic_ms_per_call = ratio(g.usage.critic.latency_ms, g.usage.critic.calls as f64);
         g.cost_per_step = RoleCost { agent: ratio(g.usage.agent.cost_usd, g.steps as f64), critic: ratio(g.usage.critic.cost_usd, g.steps as f64) };
-        g.cost_per_attempt =
-            RoleCost { agent: ratio(g.usage.agent.cost_usd, g.attempts as f64), critic: ratio(g.usage.critic.cost_usd, g.attempts as f64) };
+        g.cost_per_attempt = RoleCost { agent: ratio(g.usage.agent.cost_usd, g.attempts as f64), critic: ratio(g.usage.critic.cost_usd, g.attempts as f64) };
         if any_label {
             g.online = Some(OnlineConfusion::new(confusion, by_error));
         }
@@ -519,7 +514,8 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     for i in 0..groups.len() {
         let agent = groups[i].agent.clone();
         let critics_of_agent: Vec<&str> = groups.iter().filter(|g| g.agent == agent).map(|g| g.critic.as_str()).collect();
-        let baseline = if critics_of_agent.contains(&"none") { "none".to_string() } else { critics_of_agent.first().map(|s| s.to_string()).unwrap_or_default() };
+        let baseline =
+            if critics_of_agent.contains(&"none") { "none".to_string() } else { critics_of_agent.first().map(|s| s.to_string()).unwrap_or_default() };
         if groups[i].critic == baseline {
             continue;
         }

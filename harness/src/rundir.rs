@@ -244,12 +244,10 @@ impl RunDir {
 
     fn read_manifest(&self) -> Result<Manifest, Error> {
         let p = self.manifest_path();
-        let text = std::fs::read_to_string(&p).map_err(|e| Error::RunDir {
-            path: self.root.clone(),
-            message: format!("cannot read manifest.json ({e}); is this a precritic run directory?"),
-        })?;
-        let value: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| Error::Format { path: p.clone(), field: "(file)".into(), message: format!("not JSON: {e}") })?;
+        let text = std::fs::read_to_string(&p)
+            .map_err(|e| Error::RunDir { path: self.root.clone(), message: format!("cannot read manifest.json ({e}); is this a precritic run directory?") })?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::Format { path: p.clone(), field: "(file)".into(), message: format!("not JSON: {e}") })?;
         match value.get("format").and_then(serde_json::Value::as_str) {
             Some(MANIFEST_FORMAT) => {}
             other => {
@@ -323,8 +321,8 @@ impl RunDir {
             Some((kind, scene)) if !render && !shot.is_rendered() => {
                 let path = self.scene_path(id);
                 if self.first_time(&format!("scene:{id}"), &path)? {
-                    let scene: serde_json::Value = serde_json::from_slice(scene)
-                        .map_err(|e| Error::Serialize(format!("scene of kind {kind} is not JSON: {e}")))?;
+                    let scene: serde_json::Value =
+                        serde_json::from_slice(scene).map_err(|e| Error::Serialize(format!("scene of kind {kind} is not JSON: {e}")))?;
                     let file = SceneFile { kind: kind.to_string(), width: shot.size().width, height: shot.size().height, scene };
                     let bytes = serde_json::to_vec(&file).map_err(|e| Error::Serialize(e.to_string()))?;
                     self.write_renamed(&path, &bytes, false)?;

@@ -175,26 +175,16 @@ impl EpisodeObserver for JournalObserver<'_> {
             None => None,
         };
         self.journal
-            .append(&Event::Observation {
-                cell: self.cell.clone(),
-                try_no: self.try_no,
-                step,
-                screenshot: observation.screenshot.reference(),
-                elements,
-            })
+            .append(&Event::Observation { cell: self.cell.clone(), try_no: self.try_no, step, screenshot: observation.screenshot.reference(), elements })
             .map_err(journal_err)
     }
 
     async fn attempt(&mut self, step: usize, attempt: &Attempt) -> Result<(), ComponentError> {
-        self.journal
-            .append(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) })
-            .map_err(journal_err)
+        self.journal.append(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) }).map_err(journal_err)
     }
 
     async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError> {
-        self.journal
-            .append(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() })
-            .map_err(journal_err)
+        self.journal.append(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() }).map_err(journal_err)
     }
 }
 

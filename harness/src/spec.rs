@@ -74,9 +74,7 @@ impl Spec {
                     continue;
                 }
                 match item.split_once('=') {
-                    Some((k, v)) if !k.contains('(') && !k.contains(':') => {
-                        spec.params.push((k.trim().to_string(), v.trim().to_string()))
-                    }
+                    Some((k, v)) if !k.contains('(') && !k.contains(':') => spec.params.push((k.trim().to_string(), v.trim().to_string())),
                     _ => spec.children.push(Spec::parse(item)?),
                 }
             }

@@ -393,14 +393,7 @@ mod tests {
     #[test]
     fn mcnemar_matches_statsmodels() {
         // statsmodels.stats.contingency_tables.mcnemar([[a, b], [c, d]], exact=True).pvalue.
-        for (b, c, p) in [
-            (3u64, 12u64, 0.03515625),
-            (0, 5, 0.0625),
-            (10, 10, 1.0),
-            (1, 0, 1.0),
-            (25, 40, 0.08168153),
-            (2, 9, 0.06542969),
-        ] {
+        for (b, c, p) in [(3u64, 12u64, 0.03515625), (0, 5, 0.0625), (10, 10, 1.0), (1, 0, 1.0), (25, 40, 0.08168153), (2, 9, 0.06542969)] {
             let got = mcnemar_exact(b, c);
             assert!(close(got, p, 1e-7), "mcnemar({b}, {c}) = {got}, want {p}");
         }

@@ -17,11 +17,14 @@ use http_server::{Gate, Response, Server};
 use serde_json::json;
 
 fn openai_ok(text: &str) -> Response {
-    Response::json(200, &json!({
-        "id": "x", "object": "chat.completion",
-        "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
-        "usage": {"prompt_tokens": 1200, "completion_tokens": 80, "total_tokens": 1280}
-    }))
+    Response::json(
+        200,
+        &json!({
+            "id": "x", "object": "chat.completion",
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
+            "usage": {"prompt_tokens": 1200, "completion_tokens": 80, "total_tokens": 1280}
+        }),
+    )
 }
 
 fn request() -> ChatRequest {
@@ -68,7 +71,10 @@ async fn anthropic_success() {
         assert_eq!(r.headers.get("x-api-key").map(String::as_str), Some("ant-key"));
         assert_eq!(r.headers.get("anthropic-version").map(String::as_str), Some("2023-06-01"));
         assert_eq!(r.json()["system"], "You are a helpful assistant.");
-        Response::json(200, &json!({"content": [{"type": "text", "text": "Fine. Verification: ... (Yes/No) No"}], "stop_reason": "end_turn", "usage": {"input_tokens": 10, "output_tokens": 5}}))
+        Response::json(
+            200,
+            &json!({"content": [{"type": "text", "text": "Fine. Verification: ... (Yes/No) No"}], "stop_reason": "end_turn", "usage": {"input_tokens": 10, "output_tokens": 5}}),
+        )
     });
     let mut e = endpoint(&server, Provider::Anthropic);
     e.api_key = Some(harness::model::Secret::new("ant-key"));
@@ -99,7 +105,8 @@ async fn rate_limits_wait_for_retry_after() {
 async fn server_errors_are_retried_then_succeed() {
     let n = Arc::new(AtomicUsize::new(0));
     let seen = n.clone();
-    let server = Server::start(move |_| if seen.fetch_add(1, Ordering::SeqCst) < 2 { Response::raw(500, "text/plain", "boom") } else { openai_ok("third time") });
+    let server =
+        Server::start(move |_| if seen.fetch_add(1, Ordering::SeqCst) < 2 { Response::raw(500, "text/plain", "boom") } else { openai_ok("third time") });
     let r = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap();
     assert_eq!(r.text, "third time");
     assert_eq!(server.hits(), 3);

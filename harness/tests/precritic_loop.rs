@@ -8,9 +8,9 @@ use std::sync::{Arc, Mutex};
 use async_trait::async_trait;
 use harness::precritic::{EpisodeObserver, EpisodeSetup, StepDecision};
 use harness::{
-    Action, Agent, AgentContext, AllRejectedPolicy, Attempt, ComponentError, ComponentInfo, Critic, CriticContext, Critique, Decision,
-    Environment, LoopConfig, MobileAction, Observation, Platform, Point, Privilege, Proposal, Screenshot, Size, StepLabel, StepOutcome,
-    StopReason, TaskInfo, TerminateStatus, Transition, UnparseableVerdictPolicy, Verdict,
+    Action, Agent, AgentContext, AllRejectedPolicy, Attempt, ComponentError, ComponentInfo, Critic, CriticContext, Critique, Decision, Environment, LoopConfig,
+    MobileAction, Observation, Platform, Point, Privilege, Proposal, Screenshot, Size, StepLabel, StepOutcome, StopReason, TaskInfo, TerminateStatus,
+    Transition, UnparseableVerdictPolicy, Verdict,
 };
 
 /// A counter world: each executed action increments a counter; the screen shows it. It also holds
@@ -44,7 +44,8 @@ impl Environment for Counter {
             let journal = self.journal.lock().unwrap();
             match journal.decisions.last() {
                 Some(d) if d.step == step && d.action.as_ref() == Some(action) => {
-                    let attempt_seen = journal.attempts.iter().any(|(s, a)| *s == step && Some(a.attempt) == d.executed && a.proposal.action.as_ref() == Some(action));
+                    let attempt_seen =
+                        journal.attempts.iter().any(|(s, a)| *s == step && Some(a.attempt) == d.executed && a.proposal.action.as_ref() == Some(action));
                     if !attempt_seen {
                         self.violations.push(format!("step {step}: the executed attempt was not observed before `step`"));
                     }
@@ -284,7 +285,9 @@ impl Critic for FailingCritic {
     }
 }
 
-async fn play_failing(policy: harness::CriticErrorPolicy) -> Result<(Record, Vec<Action>, Vec<(usize, usize, usize, Vec<String>)>), harness::precritic::EpisodeError> {
+async fn play_failing(
+    policy: harness::CriticErrorPolicy,
+) -> Result<(Record, Vec<Action>, Vec<(usize, usize, usize, Vec<String>)>), harness::precritic::EpisodeError> {
     let agent = QueueAgent::new(vec![p(click(1.0)), p(click(1.0)), p(click(1.0)), p(stop())]);
     let critic = FailingCritic { left: Mutex::new(1) };
     let rec = Arc::new(Mutex::new(Record::default()));
@@ -379,9 +382,15 @@ async fn agent_seeds(agent: &'static str, critic: &'static str, cell_seed: u64, 
     let mut env = Counter::default();
     let t = TaskInfo { id: task_id.into(), ..task() };
     let config = LoopConfig::default();
-    harness::run_episode(&mut env, &a, &NamedCritic(critic), EpisodeSetup { task: &t, seed: cell_seed, config: &config }, &mut Recorder(Arc::new(Mutex::new(Record::default()))))
-        .await
-        .unwrap();
+    harness::run_episode(
+        &mut env,
+        &a,
+        &NamedCritic(critic),
+        EpisodeSetup { task: &t, seed: cell_seed, config: &config },
+        &mut Recorder(Arc::new(Mutex::new(Record::default()))),
+    )
+    .await
+    .unwrap();
     a.seeds.into_inner().unwrap()
 }
 

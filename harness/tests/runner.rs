@@ -11,8 +11,8 @@ use harness::journal::{CellStatus, Event};
 use harness::rundir::{Invocation, Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
 use harness::runner::{execute, Quiet, RunPlan};
 use harness::{
-    Action, Agent, AgentContext, ComponentError, ComponentInfo, Critic, CriticContext, Critique, Environment, EnvironmentProvider,
-    LoopConfig, MobileAction, Observation, Platform, Proposal, Screenshot, Size, TaskInfo, TerminateStatus, Transition, Verdict,
+    Action, Agent, AgentContext, ComponentError, ComponentInfo, Critic, CriticContext, Critique, Environment, EnvironmentProvider, LoopConfig, MobileAction,
+    Observation, Platform, Proposal, Screenshot, Size, TaskInfo, TerminateStatus, Transition, Verdict,
 };
 
 /// Tasks named `broken*` fail on their first step while `failures` is positive.
@@ -25,7 +25,12 @@ struct Flaky {
 impl Environment for Flaky {
     async fn reset(&mut self, task: &TaskInfo, _seed: u64) -> Result<Observation, ComponentError> {
         self.task = task.id.clone();
-        Ok(Observation { platform: Platform::Mobile, instruction: "finish".into(), screenshot: Screenshot::from_png(b"s".to_vec(), Size::new(1, 1)), elements: None })
+        Ok(Observation {
+            platform: Platform::Mobile,
+            instruction: "finish".into(),
+            screenshot: Screenshot::from_png(b"s".to_vec(), Size::new(1, 1)),
+            elements: None,
+        })
     }
     async fn step(&mut self, _action: &Action) -> Result<Transition, ComponentError> {
         if self.task.starts_with("broken") && self.failures.load(Ordering::SeqCst) > 0 {

@@ -38,9 +38,10 @@ pub(crate) fn bench(args: BenchArgs, quiet: bool) -> Result<ExitCode> {
 /// source tree this binary was built from.
 fn default_bench() -> Result<PathBuf> {
     let candidates = [PathBuf::from("bench/sim"), Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/sim")];
-    candidates.into_iter().find(|p| p.join("mobile.jsonl").exists()).context(
-        "no --data given and the shipped benchmark (bench/sim) is not here; pass --data DIR (an OS-Critic-Bench-format directory)",
-    )
+    candidates
+        .into_iter()
+        .find(|p| p.join("mobile.jsonl").exists())
+        .context("no --data given and the shipped benchmark (bench/sim) is not here; pass --data DIR (an OS-Critic-Bench-format directory)")
 }
 
 fn policy(p: OnBadRow) -> BadRowPolicy {
@@ -63,7 +64,9 @@ struct Bar(ProgressBar);
 impl Bar {
     fn new(quiet: bool, what: &str) -> Bar {
         let bar = ProgressBar::with_draw_target(Some(0), if quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() });
-        if let Ok(style) = ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:36}} {{pos}}/{{len}} {what}  {{per_sec}}  eta {{eta}}  {{msg}}")) {
+        if let Ok(style) =
+            ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:36}} {{pos}}/{{len}} {what}  {{per_sec}}  eta {{eta}}  {{msg}}"))
+        {
             bar.set_style(style.progress_chars("=> "));
         }
         Bar(bar)
@@ -142,7 +145,15 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&Out { runs: &summaries, scores: &report })?);
     } else {
         for s in &summaries {
-            println!("{:<28} {} rows: {} judged now, {} done before, {} failed -> {}", s.critic, s.rows, s.judged, s.already_done, s.failed, s.output.display());
+            println!(
+                "{:<28} {} rows: {} judged now, {} done before, {} failed -> {}",
+                s.critic,
+                s.rows,
+                s.judged,
+                s.already_done,
+                s.failed,
+                s.output.display()
+            );
         }
         print!("{}", render_text(&report));
         println!("\noutputs in {} (score again with `precritic bench score {}`; upstream cal_acc.py reads them unchanged)", out.display(), out.display());

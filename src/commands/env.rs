@@ -81,7 +81,8 @@ async fn check_osworld(url: &str, sidecar: Option<&Sidecar>, client_password: &s
         }
     } else {
         let t = Instant::now();
-        let shot = c.add("screenshot", t, vm.screenshot().await.map_err(|e| e.message), |(png, s)| format!("{}x{} PNG, {} kB", s.width, s.height, png.len() / 1024));
+        let shot =
+            c.add("screenshot", t, vm.screenshot().await.map_err(|e| e.message), |(png, s)| format!("{}x{} PNG, {} kB", s.width, s.height, png.len() / 1024));
         let t = Instant::now();
         // pyautogui's own round trip, moving nothing: read the screen size through /execute.
         let r = vm.execute_python("print(pyautogui.size())").await.map_err(|e| e.message).and_then(|o| {
@@ -95,7 +96,8 @@ async fn check_osworld(url: &str, sidecar: Option<&Sidecar>, client_password: &s
         c.add("action round trip (POST /execute)", t, r, |out| format!("pyautogui answered {out}"));
         let t = Instant::now();
         let size = shot.map(|(_, s)| s).unwrap_or(harness::Size { width: 1920, height: 1080 });
-        let tree = vm.accessibility().await.map_err(|e| format!("{} (the server answers 500 when LibreOffice is missing; runs go on without a tree)", e.message));
+        let tree =
+            vm.accessibility().await.map_err(|e| format!("{} (the server answers 500 when LibreOffice is missing; runs go on without a tree)", e.message));
         let parsed = tree.and_then(|xml| envs::osworld::a11y::parse(&xml, size).map_err(|e| e.to_string()));
         c.add("UI tree (GET /accessibility)", t, parsed, |els| format!("{} visible elements", els.len()));
     }
@@ -153,7 +155,9 @@ async fn check_androidworld(url: &str) -> Vec<Check> {
         .and_then(|a| envs::androidworld::pixels::parse(&a.body).map_err(|e| e.to_string()).map(|f| (f, a.body.len())));
     c.add("screenshot", t, shot, |(f, bytes)| format!("{}x{} frame, {} MB of JSON", f.width, f.height, bytes / 1_000_000));
     let t = Instant::now();
-    let wait = Action::parse(r#"{"name": "mobile_use", "arguments": {"action": "wait"}}"#).map_err(|e| e.to_string()).and_then(|a| json_action(&a).map_err(|e| e.to_string()));
+    let wait = Action::parse(r#"{"name": "mobile_use", "arguments": {"action": "wait"}}"#)
+        .map_err(|e| e.to_string())
+        .and_then(|a| json_action(&a).map_err(|e| e.to_string()));
     let r = match wait {
         Ok(body) => server.post_json("/execute_action", &[], &Body::Json(body), Duration::from_secs(60)).await.map_err(|e| e.message),
         Err(e) => Err(e),
@@ -209,7 +213,13 @@ fn check(args: EnvCheckArgs) -> Result<ExitCode> {
                 server = &l.server;
                 println!("{server}");
             }
-            let mark = if l.ok { "ok  " } else if l.detail.starts_with("not checked") { "--  " } else { "FAIL" };
+            let mark = if l.ok {
+                "ok  "
+            } else if l.detail.starts_with("not checked") {
+                "--  "
+            } else {
+                "FAIL"
+            };
             println!("  {mark} {:<48} {} ({} ms)", l.check, l.detail, l.ms);
         }
         println!("\n{} check(s) failed", failed);
@@ -275,7 +285,8 @@ pub(crate) fn write_extras(dir: &RunDir, manifest: &Manifest, report: &Report) -
             out.push(format!("OSWorld's result layout: {} example(s) under {}", s.examples, s.root.display()));
         }
         "androidworld" => {
-            let rows: Vec<_> = report.cells.iter().filter(|c| c.status != "incomplete").map(|c| (c.task.clone(), c.agent.clone(), c.critic.clone(), c.score)).collect();
+            let rows: Vec<_> =
+                report.cells.iter().filter(|c| c.status != "incomplete").map(|c| (c.task.clone(), c.agent.clone(), c.critic.clone(), c.score)).collect();
             let summaries = envs::androidworld::summarize(&rows);
             let path = dir.root().join("androidworld.json");
             dir.write_atomic(&path, serde_json::to_string_pretty(&summaries)?.as_bytes())?;

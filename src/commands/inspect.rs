@@ -24,7 +24,10 @@ pub(crate) fn inspect(args: InspectArgs) -> Result<ExitCode> {
             if json {
                 println!("{}", json!({"input": [width, height], "params": params, "resized": [out.width, out.height]}));
             } else {
-                println!("{width}x{height} -> {}x{} (factor {}, min_pixels {}, max_pixels {})", out.width, out.height, params.factor, params.min_pixels, params.max_pixels);
+                println!(
+                    "{width}x{height} -> {}x{} (factor {}, min_pixels {}, max_pixels {})",
+                    out.width, out.height, params.factor, params.min_pixels, params.max_pixels
+                );
             }
         }
         InspectCommand::Parse { format, width, height, platform, text } => {

@@ -130,7 +130,12 @@ fn report(args: ReportArgs) -> Result<ExitCode> {
 }
 
 /// Write the HTML viewer; with `render`, render every screenshot it shows (simulator scenes).
-pub(crate) fn write_viewer(dir: &RunDir, manifest: &harness::rundir::Manifest, report: &harness::report::Report, render: bool) -> Result<harness::viewer::ViewerSummary> {
+pub(crate) fn write_viewer(
+    dir: &RunDir,
+    manifest: &harness::rundir::Manifest,
+    report: &harness::report::Report,
+    render: bool,
+) -> Result<harness::viewer::ViewerSummary> {
     let opts = harness::viewer::ViewerOptions { font: envs::font(), renderers: envs::scene_renderer, render_missing: render };
     Ok(harness::viewer::write(dir, manifest, report, &opts)?)
 }

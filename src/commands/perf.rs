@@ -106,7 +106,13 @@ pub(crate) fn perf(args: PerfArgs) -> Result<ExitCode> {
     let steps = rt.block_on(bare_loop(&tasks, &seeds))?;
     let base = t.elapsed().as_secs_f64();
     let base_per_step = base / steps.max(1) as f64;
-    measurements.push(Measurement { name: "loop (sim + scripted + none, no journal)".into(), steps, seconds: base, steps_per_second: steps as f64 / base, cost_ratio: 1.0 });
+    measurements.push(Measurement {
+        name: "loop (sim + scripted + none, no journal)".into(),
+        steps,
+        seconds: base,
+        steps_per_second: steps as f64 / base,
+        cost_ratio: 1.0,
+    });
     for (name, sync) in [("runner + journal, durability off", false), ("runner + journal, fsync before every action (the default)", true)] {
         let dir = scratch.path().join(if sync { "fsync" } else { "nosync" });
         let t = Instant::now();

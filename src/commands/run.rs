@@ -116,11 +116,8 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
     let (dir, manifest) = RunDir::open_or_create(&run_dir, &fresh).with_context(|| format!("opening run directory {}", run_dir.display()))?;
     let dir = Arc::new(dir);
 
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(jobs.min(cores).max(2))
-        .enable_all()
-        .build()
-        .context("starting the async runtime")?;
+    let runtime =
+        tokio::runtime::Builder::new_multi_thread().worker_threads(jobs.min(cores).max(2)).enable_all().build().context("starting the async runtime")?;
     let bar = Arc::new(Bar::new(quiet));
     let outcome = runtime.block_on(execute(&plan, dir.clone(), manifest, invocation(), bar.clone()));
     bar.finish();
@@ -154,7 +151,11 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
             println!("{line}");
         }
         if viewer.missing > 0 {
-            println!("(the viewer's {} screenshots render with `precritic report {} --html`, or on request with `--serve`)", viewer.missing, dir.root().display());
+            println!(
+                "(the viewer's {} screenshots render with `precritic report {} --html`, or on request with `--serve`)",
+                viewer.missing,
+                dir.root().display()
+            );
         }
     }
     let errored_now = report.run.errored;

@@ -57,12 +57,7 @@ pub struct Response {
 
 impl Response {
     pub fn json(status: u16, v: &serde_json::Value) -> Response {
-        Response {
-            status,
-            headers: vec![("content-type".into(), "application/json".into())],
-            body: serde_json::to_vec(v).unwrap(),
-            ..Response::empty()
-        }
+        Response { status, headers: vec![("content-type".into(), "application/json".into())], body: serde_json::to_vec(v).unwrap(), ..Response::empty() }
     }
 
     fn empty() -> Response {
@@ -352,7 +347,11 @@ async fn serve(
         let resp = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| handler(&req))) {
             Ok(r) => r,
             Err(panic) => {
-                let message = panic.downcast_ref::<String>().cloned().or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "a non-string panic".into());
+                let message = panic
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| panic.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "a non-string panic".into());
                 violations.lock().unwrap().push(format!("{} {}: {message}", req.method, req.path));
                 Response::raw(500, "text/plain", "the test handler panicked")
             }

@@ -81,7 +81,11 @@ pub fn compare(a: &CriticScore, b: &CriticScore) -> Comparison {
 pub fn render(comparisons: &[Comparison]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(s, "{:<24} {:<24} {:>7} {:>8} {:>8} {:>8} {:>20} {:>9} {:>9} {:>10}", "A", "B", "rows", "acc A", "acc B", "A - B", "95% CI (Newcombe)", "only A ok", "only B ok", "McNemar p");
+    let _ = writeln!(
+        s,
+        "{:<24} {:<24} {:>7} {:>8} {:>8} {:>8} {:>20} {:>9} {:>9} {:>10}",
+        "A", "B", "rows", "acc A", "acc B", "A - B", "95% CI (Newcombe)", "only A ok", "only B ok", "McNemar p"
+    );
     for c in comparisons {
         let ci = format!("[{:+.2}, {:+.2}] pp", c.interval.lo * 100.0, c.interval.hi * 100.0);
         let _ = writeln!(

@@ -129,7 +129,10 @@ impl Bench {
     /// Read and validate the benchmark in `dir`.
     pub fn load(dir: &Path, policy: BadRowPolicy) -> Result<Bench, BenchError> {
         if !dir.is_dir() {
-            return Err(BenchError::Input { path: dir.to_path_buf(), message: "not a directory (want a benchmark directory with mobile.jsonl, desktop.jsonl and/or web.jsonl)".into() });
+            return Err(BenchError::Input {
+                path: dir.to_path_buf(),
+                message: "not a directory (want a benchmark directory with mobile.jsonl, desktop.jsonl and/or web.jsonl)".into(),
+            });
         }
         let mut bench = Bench { root: dir.to_path_buf(), rows: Vec::new(), skipped: Vec::new(), files: Vec::new() };
         for (name, platform) in DOMAIN_FILES {
@@ -211,7 +214,12 @@ pub struct RowOrigin<'a> {
 /// stands for, `dimensions` looks up the size of the image the row names (the benchmark reader
 /// reads image headers; the fuzz harness answers without a disk). Errors name the file, the line
 /// and the field.
-pub fn parse_row(origin: RowOrigin<'_>, text: &str, file_platform: Platform, dimensions: &dyn Fn(&str) -> Result<Size, String>) -> Result<BenchRow, BenchError> {
+pub fn parse_row(
+    origin: RowOrigin<'_>,
+    text: &str,
+    file_platform: Platform,
+    dimensions: &dyn Fn(&str) -> Result<Size, String>,
+) -> Result<BenchRow, BenchError> {
     let RowOrigin { file: name, path, line } = origin;
     let err = |field: Option<&str>, msg: String| BenchError::row(path, line, field, msg);
     let value: Value = serde_json::from_str(text).map_err(|e| err(None, format!("not valid JSON ({e})")))?;
@@ -271,9 +279,8 @@ pub fn parse_row(origin: RowOrigin<'_>, text: &str, file_platform: Platform, dim
     }
     let gold = match record.get("pred_label") {
         None => return Err(err(Some("pred_label"), "missing (rows without a gold label cannot be scored)".into())),
-        Some(v) => crate::verdict::gold_label(v).ok_or_else(|| {
-            err(Some("pred_label"), format!("{} is not a label (true/false, yes/no, 1/0, correct/incorrect)", short(v)))
-        })?,
+        Some(v) => crate::verdict::gold_label(v)
+            .ok_or_else(|| err(Some("pred_label"), format!("{} is not a label (true/false, yes/no, 1/0, correct/incorrect)", short(v))))?,
     };
     let error_type = match record.get("error_type") {
         None | Some(Value::Null) => None,

@@ -102,7 +102,10 @@ impl Memo {
     const DEEP: usize = 1024;
 
     fn same_shape(a: &[u8], b: &[u8]) -> bool {
-        a.len() >= Self::MIN_LEN && b.len() >= Self::MIN_LEN && a[..Self::PROBE] == b[..Self::PROBE] && a[Self::DEEP..Self::DEEP + Self::PROBE] == b[Self::DEEP..Self::DEEP + Self::PROBE]
+        a.len() >= Self::MIN_LEN
+            && b.len() >= Self::MIN_LEN
+            && a[..Self::PROBE] == b[..Self::PROBE]
+            && a[Self::DEEP..Self::DEEP + Self::PROBE] == b[Self::DEEP..Self::DEEP + Self::PROBE]
     }
 
     /// Where scanning may resume in the string opened at `b[i]`: past the part it shares with a
@@ -306,7 +309,19 @@ mod tests {
 
     #[test]
     fn malformed_lines_are_errors() {
-        for bad in [r#"{"a": "unterminated}"#, r#"{"a": [1, 2}"#, r#"{"a" 1}"#, r#"{"a": 1"#, r#"[1]"#, r#"{"a": tru}"#, r#"{"a": 1} x"#, "", r#"{"a": 1,}"#, "{\"a\": \"x\ny\"}", "{\"a\": [1,\n2]}"] {
+        for bad in [
+            r#"{"a": "unterminated}"#,
+            r#"{"a": [1, 2}"#,
+            r#"{"a" 1}"#,
+            r#"{"a": 1"#,
+            r#"[1]"#,
+            r#"{"a": tru}"#,
+            r#"{"a": 1} x"#,
+            "",
+            r#"{"a": 1,}"#,
+            "{\"a\": \"x\ny\"}",
+            "{\"a\": [1,\n2]}",
+        ] {
             assert!(get(bad, &["a"]).is_err(), "{bad:?} should not scan");
         }
     }
@@ -328,7 +343,19 @@ mod tests {
     fn agrees_with_serde_json_on_generated_objects_with_a_shared_memo() {
         let mut rng = harness::rng::Rng::new(9);
         // Long strings that share prefixes of every length, with escapes at the seams.
-        let tokens: Vec<&str> = (0..700).map(|i| if i % 13 == 0 { "\\\"" } else if i % 17 == 0 { "\\\\" } else if i % 29 == 0 { "\\n" } else { "x" }).collect();
+        let tokens: Vec<&str> = (0..700)
+            .map(|i| {
+                if i % 13 == 0 {
+                    "\\\""
+                } else if i % 17 == 0 {
+                    "\\\\"
+                } else if i % 29 == 0 {
+                    "\\n"
+                } else {
+                    "x"
+                }
+            })
+            .collect();
         let base: String = tokens.concat();
         let mut long = Vec::new();
         for cut in [0, 1, 2, 47, 48, 49, 300, 301, 302, 303, 650, 699] {
@@ -338,7 +365,19 @@ mod tests {
             }
         }
         long.push(format!("\"{base}\""));
-        let atoms = [r#""plain""#, r#""with \"escapes\" \\ and \n""#, "true", "false", "null", "12", "-0.5", "[]", "{}", r#"[1, {"k": "]}"}, "x"]"#, r#"{"n": {"m": [null]}}"#];
+        let atoms = [
+            r#""plain""#,
+            r#""with \"escapes\" \\ and \n""#,
+            "true",
+            "false",
+            "null",
+            "12",
+            "-0.5",
+            "[]",
+            "{}",
+            r#"[1, {"k": "]}"}, "x"]"#,
+            r#"{"n": {"m": [null]}}"#,
+        ];
         let mut memo = Memo::default();
         for _ in 0..4000 {
             let n = rng.below(6);

@@ -96,7 +96,13 @@ pub fn make(run_dir: &Path, opts: &MakeOptions, renderers: SceneRenderers) -> Re
                 if !seen.insert(key) {
                     continue;
                 }
-                by_platform.entry(ep.task.platform).or_default().push(Candidate { episode: ei, step: si, attempt: ai, gold: label.acceptable, error: label.error });
+                by_platform.entry(ep.task.platform).or_default().push(Candidate {
+                    episode: ei,
+                    step: si,
+                    attempt: ai,
+                    gold: label.acceptable,
+                    error: label.error,
+                });
             }
             if let Some(d) = &st.decision {
                 if let Some(a) = &d.action {
@@ -244,7 +250,14 @@ fn recompress(png: &[u8]) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
-fn build_row(dir: &RunDir, ep: &RecordedEpisode, c: &Candidate, renderers: SceneRenderers, opts: &MakeOptions, written: &mut HashSet<String>) -> Result<Value, BenchError> {
+fn build_row(
+    dir: &RunDir,
+    ep: &RecordedEpisode,
+    c: &Candidate,
+    renderers: SceneRenderers,
+    opts: &MakeOptions,
+    written: &mut HashSet<String>,
+) -> Result<Value, BenchError> {
     let out = opts.out.as_path();
     let st = &ep.steps[c.step];
     let attempt = &st.attempts[c.attempt];

@@ -46,7 +46,8 @@ pub struct BenchReportSummary {
 pub fn write(out: &Path) -> Result<BenchReportSummary, BenchError> {
     let manifest_path = out.join("bench-run.json");
     let text = std::fs::read_to_string(&manifest_path).map_err(|e| BenchError::io(&manifest_path, e))?;
-    let manifest: RunManifest = serde_json::from_str(&text).map_err(|e| BenchError::Input { path: manifest_path.clone(), message: format!("not a benchmark-run manifest ({e})") })?;
+    let manifest: RunManifest =
+        serde_json::from_str(&text).map_err(|e| BenchError::Input { path: manifest_path.clone(), message: format!("not a benchmark-run manifest ({e})") })?;
     let bench = Bench::load(&manifest.data, BadRowPolicy::Skip)?;
     let by_source: HashMap<(String, usize), &super::dataset::BenchRow> = bench.rows.iter().map(|r| (r.key(), r)).collect();
     let viewer = out.join("viewer");
@@ -112,8 +113,16 @@ pub fn write(out: &Path) -> Result<BenchReportSummary, BenchError> {
     }
     scores.push_str("</table>");
     let data = json!({"rows": rows});
-    let js = format!("window.PRECRITIC_BENCH = {};\n", serde_json::to_string(&data).map_err(|e| BenchError::Input { path: viewer.clone(), message: e.to_string() })?.replace('<', "\\u003c"));
-    let meta = format!("{} · {} rows · {}", escape(&manifest.data.display().to_string()), bench.rows.len(), manifest.critics.iter().map(|c| escape(&c.info.spec)).collect::<Vec<_>>().join(", "));
+    let js = format!(
+        "window.PRECRITIC_BENCH = {};\n",
+        serde_json::to_string(&data).map_err(|e| BenchError::Input { path: viewer.clone(), message: e.to_string() })?.replace('<', "\\u003c")
+    );
+    let meta = format!(
+        "{} · {} rows · {}",
+        escape(&manifest.data.display().to_string()),
+        bench.rows.len(),
+        manifest.critics.iter().map(|c| escape(&c.info.spec)).collect::<Vec<_>>().join(", ")
+    );
     let page = viewer.join("bench.html");
     for (path, bytes) in [
         (viewer.join("data/bench.js"), js.into_bytes()),

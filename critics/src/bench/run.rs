@@ -24,8 +24,7 @@ use harness::model::{ChatMessage, Part};
 use harness::observation::ScreenshotRef;
 use harness::rng::derive_seed;
 use harness::{
-    ComponentError, ComponentInfo, Critic, CriticContext, Critique, HistoryEntry, Observation, Proposal, RecordedActions, Screenshot, Size,
-    StepLabel, TaskInfo,
+    ComponentError, ComponentInfo, Critic, CriticContext, Critique, HistoryEntry, Observation, Proposal, RecordedActions, Screenshot, Size, StepLabel, TaskInfo,
 };
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
@@ -145,7 +144,12 @@ struct CriticOut {
 }
 
 /// Judge every row of `bench` not yet done with each of `critics`.
-pub async fn run(bench: Arc<Bench>, critics: Vec<Arc<dyn Critic>>, opts: &RunOptions, observer: Arc<dyn RunObserver>) -> Result<Vec<CriticRunSummary>, BenchError> {
+pub async fn run(
+    bench: Arc<Bench>,
+    critics: Vec<Arc<dyn Critic>>,
+    opts: &RunOptions,
+    observer: Arc<dyn RunObserver>,
+) -> Result<Vec<CriticRunSummary>, BenchError> {
     let manifest_path = opts.out.join("bench-run.json");
     std::fs::create_dir_all(&opts.out).map_err(|e| BenchError::io(&opts.out, e))?;
     let mut manifest = open_manifest(&manifest_path, &bench)?;
@@ -271,7 +275,11 @@ fn read_source(path: &Path, line: usize, text: &str) -> Result<Source, harness::
     struct WithSource {
         source: Option<Source>,
     }
-    let v: WithSource = serde_json::from_str(text).map_err(|e| harness::Error::Line { path: path.to_path_buf(), line, message: format!("not a benchmark output row ({e})") })?;
+    let v: WithSource = serde_json::from_str(text).map_err(|e| harness::Error::Line {
+        path: path.to_path_buf(),
+        line,
+        message: format!("not a benchmark output row ({e})"),
+    })?;
     v.source.ok_or_else(|| harness::Error::Line {
         path: path.to_path_buf(),
         line,
@@ -283,7 +291,8 @@ fn open_manifest(path: &Path, bench: &Bench) -> Result<RunManifest, BenchError> 
     let fingerprint = bench.fingerprint();
     if path.exists() {
         let text = std::fs::read_to_string(path).map_err(|e| BenchError::io(path, e))?;
-        let m: RunManifest = serde_json::from_str(&text).map_err(|e| BenchError::Input { path: path.to_path_buf(), message: format!("not a benchmark-run manifest ({e})") })?;
+        let m: RunManifest =
+            serde_json::from_str(&text).map_err(|e| BenchError::Input { path: path.to_path_buf(), message: format!("not a benchmark-run manifest ({e})") })?;
         if m.format != RUN_FORMAT {
             return Err(BenchError::Input { path: path.to_path_buf(), message: format!("format {:?}, want {RUN_FORMAT:?}", m.format) });
         }
@@ -356,7 +365,14 @@ impl RowContext {
             None => Proposal::unparseable(row.current_action.clone(), "not an action of the mobile_use or computer_use space"),
         };
         let label = StepLabel { acceptable: row.gold, error: row.error_type, reason: "the benchmark's gold label".into() };
-        Ok(RowContext { task, observation, history, recorded: RecordedActions { history: row.history_actions.clone(), current: row.current_action.clone() }, proposal, label })
+        Ok(RowContext {
+            task,
+            observation,
+            history,
+            recorded: RecordedActions { history: row.history_actions.clone(), current: row.current_action.clone() },
+            proposal,
+            label,
+        })
     }
 
     /// The critic's context (`seed` fixed per critic and row).

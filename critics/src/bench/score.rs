@@ -30,9 +30,9 @@ use std::hash::{Hash, Hasher};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
+use super::jsonscan::{members_in, Memo};
 use harness::stats::{bootstrap_confusion, calibration, roc_auc, BootstrapIntervals, Calibration, Confusion};
 use serde::{Deserialize, Serialize};
-use super::jsonscan::{members_in, Memo};
 
 use super::dataset::{action_type_of, source_folder};
 use super::run::{FailedRow, FAILED_FILE};
@@ -136,7 +136,15 @@ pub struct ScoreOptions {
 
 impl Default for ScoreOptions {
     fn default() -> Self {
-        ScoreOptions { fallback: Fallback::Auto, strict: false, on_bad_row: BadRowPolicy::Error, bootstrap: 2000, seed: 20_251_218, threads: 0, calibration_bins: 10 }
+        ScoreOptions {
+            fallback: Fallback::Auto,
+            strict: false,
+            on_bad_row: BadRowPolicy::Error,
+            bootstrap: 2000,
+            seed: 20_251_218,
+            threads: 0,
+            calibration_bins: 10,
+        }
     }
 }
 
@@ -261,7 +269,8 @@ fn fnmatch(p: &[u8], s: &[u8]) -> bool {
 // --- Reading rows --------------------------------------------------------------------------
 
 /// The members scoring reads, in [`members`]' slot order.
-const FIELDS: [&str; 11] = ["domain", "pred_label", "critic_output", "critic", "source", "p_yes", "action_type", "image", "error_type", "episode_id", "critic_messages"];
+const FIELDS: [&str; 11] =
+    ["domain", "pred_label", "critic_output", "critic", "source", "p_yes", "action_type", "image", "error_type", "episode_id", "critic_messages"];
 
 /// A raw JSON string value as text (borrowed when it has no escapes).
 fn raw_str(raw: &[u8]) -> Result<Cow<'_, str>, String> {
@@ -535,7 +544,12 @@ fn score_fields<'a>(ctx: &FileContext<'_>, line_no: usize, raw: [Option<&'a [u8]
 ///
 /// One reader fills large buffers that end at a line break and hands them to the workers, which
 /// return them for reuse.
-fn par_chunks<P: Send>(path: &Path, threads: usize, init: impl Fn() -> P + Sync, f: impl Fn(&mut P, usize, &[u8], usize) -> usize + Sync) -> Result<Vec<(P, usize)>, BenchError> {
+fn par_chunks<P: Send>(
+    path: &Path,
+    threads: usize,
+    init: impl Fn() -> P + Sync,
+    f: impl Fn(&mut P, usize, &[u8], usize) -> usize + Sync,
+) -> Result<Vec<(P, usize)>, BenchError> {
     const CHUNK: u64 = 8 << 20;
     let mut file = std::fs::File::open(path).map_err(|e| BenchError::io(path, e))?;
     let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, Vec<u8>)>(threads * 2);
@@ -1021,11 +1035,14 @@ fn add_row(acc: &mut Acc, row: &Row) {
     add_slice(0, row.action_type.as_deref().unwrap_or("(none)"));
     add_slice(1, row.source.as_deref().unwrap_or("(none)"));
     // Error types: correct rows have none; a mistake without a recorded type is "other".
-    add_slice(2, match (&row.error_type, row.gold) {
-        (_, true) => "correct",
-        (Some(e), false) => e,
-        (None, false) => "other",
-    });
+    add_slice(
+        2,
+        match (&row.error_type, row.gold) {
+            (_, true) => "correct",
+            (Some(e), false) => e,
+            (None, false) => "other",
+        },
+    );
     match row.consistency {
         Some(consistency::Polarity::Undetermined) => acc.consistency.undetermined += 1,
         Some(p) => {
@@ -1107,7 +1124,14 @@ pub fn render_cal_acc(report: &ScoreReport) -> String {
         let _ = writeln!(s, "  Total (with gold): {}", c.total_with_gold);
         let _ = writeln!(s, "  Confusion: TP={}  TN={}  FP={}  FN={}", cf.tp, cf.tn, cf.fp, cf.fn_);
         write_rates(&mut s, &m);
-        let _ = writeln!(s, "  Invalid-as-error: {}  ({})  |  split FP={}, FN={}", c.invalid, pct(c.invalid as f64 / c.total_with_gold as f64), c.invalid_fp, c.invalid_fn);
+        let _ = writeln!(
+            s,
+            "  Invalid-as-error: {}  ({})  |  split FP={}, FN={}",
+            c.invalid,
+            pct(c.invalid as f64 / c.total_with_gold as f64),
+            c.invalid_fp,
+            c.invalid_fn
+        );
     }
     let o = &report.pooled.overall;
     let cf = &o.confusion;
@@ -1136,13 +1160,23 @@ fn write_rates(s: &mut String, m: &Metrics) {
 pub fn render_text(report: &ScoreReport) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let _ = writeln!(s, "{} file(s), {} row(s) read, {} without gold (skipped, as cal_acc.py does)", report.files.len(), report.rows_read, report.rows_without_gold);
+    let _ = writeln!(
+        s,
+        "{} file(s), {} row(s) read, {} without gold (skipped, as cal_acc.py does)",
+        report.files.len(),
+        report.rows_read,
+        report.rows_without_gold
+    );
     if !report.skipped.is_empty() {
         let _ = writeln!(s, "{} malformed line(s) skipped (--on-bad-row skip); first: {}", report.skipped.len(), report.skipped[0].reason);
     }
     for c in &report.critics {
         let _ = writeln!(s, "\n## {}\n", c.critic);
-        let _ = writeln!(s, "{:<8} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>13} {:>7}", "domain", "n", "TP", "TN", "FP", "FN", "acc", "prec", "recall", "F1", "spec", "NPV", "invalid FP/FN", "failed");
+        let _ = writeln!(
+            s,
+            "{:<8} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>13} {:>7}",
+            "domain", "n", "TP", "TN", "FP", "FN", "acc", "prec", "recall", "F1", "spec", "NPV", "invalid FP/FN", "failed"
+        );
         let mut lines: Vec<(String, &DomainScore)> = Domain::ALL.iter().filter_map(|d| c.domains.get(d).map(|s| (d.as_str().to_string(), s))).collect();
         lines.push(("overall".into(), &c.overall));
         for (name, d) in lines {
@@ -1182,15 +1216,16 @@ pub fn render_text(report: &ScoreReport) -> String {
             let _ = writeln!(s, "{} row(s) failed after retries and are not in the output: {how}", c.overall.failed);
         }
         let cs = &c.consistency;
-        let _ = (cs.determined > 0) && writeln!(
-            s,
-            "reasoning/verdict consistency: {} ({} of {} determined; {} undetermined)",
-            pct(cs.rate),
-            cs.consistent,
-            cs.determined,
-            cs.undetermined
-        )
-        .is_ok();
+        let _ = (cs.determined > 0)
+            && writeln!(
+                s,
+                "reasoning/verdict consistency: {} ({} of {} determined; {} undetermined)",
+                pct(cs.rate),
+                cs.consistent,
+                cs.determined,
+                cs.undetermined
+            )
+            .is_ok();
         if let Some(p) = &c.probability {
             let auc = p.auc.map_or("n/a (one class)".to_string(), |a| format!("{a:.4}"));
             let _ = writeln!(s, "p(yes) on {} rows: AUC {auc}, ECE {:.4}, Brier {:.4}", p.n, p.calibration.ece, p.calibration.brier);
@@ -1204,14 +1239,23 @@ pub fn render_text(report: &ScoreReport) -> String {
             }
             let _ = writeln!(s, "\nby {title}:");
             for sl in slices {
-                let _ = writeln!(s, "  {:<16} n={:<6} acc {:>8}  F1 {:>8}  invalid {}", sl.name, sl.score.total_with_gold, pct(sl.metrics.accuracy), pct(sl.metrics.f1), sl.score.invalid);
+                let _ = writeln!(
+                    s,
+                    "  {:<16} n={:<6} acc {:>8}  F1 {:>8}  invalid {}",
+                    sl.name,
+                    sl.score.total_with_gold,
+                    pct(sl.metrics.accuracy),
+                    pct(sl.metrics.f1),
+                    sl.score.invalid
+                );
             }
         }
         if !c.by_error_type.is_empty() {
             let _ = writeln!(s, "\nby error type (correct actions accepted, mistakes caught):");
             for sl in &c.by_error_type {
                 let (verb, k) = if sl.name == "correct" { ("accepted", sl.score.confusion.tp) } else { ("caught", sl.score.confusion.tn) };
-                let _ = writeln!(s, "  {:<16} n={:<6} {verb} {k} ({})  invalid {}", sl.name, sl.score.total_with_gold, pct(sl.metrics.accuracy), sl.score.invalid);
+                let _ =
+                    writeln!(s, "  {:<16} n={:<6} {verb} {k} ({})  invalid {}", sl.name, sl.score.total_with_gold, pct(sl.metrics.accuracy), sl.score.invalid);
             }
         }
     }

@@ -115,10 +115,8 @@ impl QwenVlConfig {
             .or_else(|| text.get("rope_parameters").filter(|r| r.is_object()))
             .or_else(|| root.get("rope_scaling").filter(|r| r.is_object()))
             .ok_or_else(|| LocalError::Config(format!("{path}: no `rope_scaling` or `rope_parameters` (M-RoPE needs `mrope_section`)")))?;
-        let sections: Vec<usize> = get(rope, path, "mrope_section")?
-            .as_array()
-            .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
-            .unwrap_or_default();
+        let sections: Vec<usize> =
+            get(rope, path, "mrope_section")?.as_array().map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect()).unwrap_or_default();
         let [t, h, w] = sections.as_slice() else {
             return Err(LocalError::Config(format!("{path}: `mrope_section` must list three integers")));
         };
@@ -154,10 +152,19 @@ impl QwenVlConfig {
             spatial_merge_size: usize_of(v, &vpath, "spatial_merge_size")?,
             temporal_patch_size: usize_of(v, &vpath, "temporal_patch_size")?,
             window_size: usize_of(v, &vpath, "window_size")?,
-            fullatt_block_indexes: get(v, &vpath, "fullatt_block_indexes")?.as_array().map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect()).unwrap_or_default(),
+            fullatt_block_indexes: get(v, &vpath, "fullatt_block_indexes")?
+                .as_array()
+                .map(|a| a.iter().filter_map(Value::as_u64).map(|x| x as usize).collect())
+                .unwrap_or_default(),
         };
         let id = |k: &str| -> Result<u32, LocalError> { Ok(usize_of(&root, path, k).or_else(|_| usize_of(text, path, k))? as u32) };
-        Ok(QwenVlConfig { text: text_cfg, vision, image_token_id: id("image_token_id")?, vision_start_token_id: id("vision_start_token_id")?, vision_end_token_id: id("vision_end_token_id")? })
+        Ok(QwenVlConfig {
+            text: text_cfg,
+            vision,
+            image_token_id: id("image_token_id")?,
+            vision_start_token_id: id("vision_start_token_id")?,
+            vision_end_token_id: id("vision_end_token_id")?,
+        })
     }
 }
 
@@ -176,7 +183,9 @@ mod tests {
         let mut v: Value = serde_json::from_str(FLAT).unwrap();
         let obj = v.as_object_mut().unwrap();
         let mut text = serde_json::Map::new();
-        for k in ["vocab_size", "hidden_size", "intermediate_size", "num_hidden_layers", "num_attention_heads", "num_key_value_heads", "rms_norm_eps", "rope_theta"] {
+        for k in
+            ["vocab_size", "hidden_size", "intermediate_size", "num_hidden_layers", "num_attention_heads", "num_key_value_heads", "rms_norm_eps", "rope_theta"]
+        {
             text.insert(k.into(), obj.remove(k).unwrap());
         }
         obj.remove("rope_scaling");

@@ -131,7 +131,16 @@ impl LocalModel {
         let im_end = tokenizer.token_to_id("<|im_end|>").ok_or_else(|| LocalError::Tokenizer(format!("{}: no <|im_end|> token", tok_path.display())))?;
         let endoftext = tokenizer.token_to_id("<|endoftext|>");
         // OS-Oracle's evaluation bounds (inferencer.py): 4*28*28 and 2560*28*28.
-        Ok(LocalModel { model, tokenizer, min_pixels: 3136, max_pixels: 2_007_040, pass_order: preprocess::PassOrder::default(), im_end, endoftext, dir: dir.to_path_buf() })
+        Ok(LocalModel {
+            model,
+            tokenizer,
+            min_pixels: 3136,
+            max_pixels: 2_007_040,
+            pass_order: preprocess::PassOrder::default(),
+            im_end,
+            endoftext,
+            dir: dir.to_path_buf(),
+        })
     }
 
     /// Token ids of `text` (special tokens in the text are recognised, none are added).
@@ -153,7 +162,15 @@ impl LocalModel {
         let (pixel_values, grids, tokens) = match image {
             None => (None, vec![], 0),
             Some(bytes) => {
-                let p = preprocess::preprocess(bytes, self.min_pixels, self.max_pixels, cfg.patch_size, cfg.spatial_merge_size, cfg.temporal_patch_size, self.pass_order)?;
+                let p = preprocess::preprocess(
+                    bytes,
+                    self.min_pixels,
+                    self.max_pixels,
+                    cfg.patch_size,
+                    cfg.spatial_merge_size,
+                    cfg.temporal_patch_size,
+                    self.pass_order,
+                )?;
                 let tokens = p.tokens(cfg.spatial_merge_size);
                 let rows = p.pixel_values.len() / cfg.patch_dim();
                 let t = Tensor::from_vec(p.pixel_values, (rows, cfg.patch_dim()), self.model.device())?;
@@ -337,7 +354,14 @@ impl LocalCritic {
             }
             _ => None,
         };
-        let usage = Usage { calls: 1, cached_calls: 0, input_tokens: prompt.ids.len() as u64, output_tokens: ids.len() as u64, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
+        let usage = Usage {
+            calls: 1,
+            cached_calls: 0,
+            input_tokens: prompt.ids.len() as u64,
+            output_tokens: ids.len() as u64,
+            latency_ms: started.elapsed().as_secs_f64() * 1000.0,
+            cost_usd: 0.0,
+        };
         Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new() })
     }
 }
@@ -353,7 +377,13 @@ impl Critic for LocalCritic {
         let obs = ctx.observation;
         let screen = obs.size();
         let (history, current) = crate::api::judged_actions(ctx, proposal)?;
-        let input = CriticInput { platform: obs.platform, instruction: &obs.instruction, history_actions: &history, current_action: &current, image_size: Some(screen) };
+        let input = CriticInput {
+            platform: obs.platform,
+            instruction: &obs.instruction,
+            history_actions: &history,
+            current_action: &current,
+            image_size: Some(screen),
+        };
         let prompt = build(&input, PromptStyle::Standard);
         let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?.to_vec();
         let (model, sampling) = (self.model.clone(), Sampling { seed: ctx.seed, ..self.sampling.clone() });

@@ -360,7 +360,11 @@ pub fn rope_index(ids: &[u32], grids: &[[usize; 3]], image_token: u32, vision_st
     let mut st = 0usize;
     let mut next = 0i64;
     for &[t, gh, gw] in grids {
-        let ed = ids[st..].iter().position(|&x| x == image_token).map(|p| p + st).ok_or_else(|| LocalError::Input("an image without <|image_pad|> tokens".into()))?;
+        let ed = ids[st..]
+            .iter()
+            .position(|&x| x == image_token)
+            .map(|p| p + st)
+            .ok_or_else(|| LocalError::Input("an image without <|image_pad|> tokens".into()))?;
         let text_len = ed - st;
         for i in 0..text_len as i64 {
             for p in pos.iter_mut() {

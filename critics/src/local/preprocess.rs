@@ -97,7 +97,10 @@ fn coeffs(in_size: usize, out_size: usize) -> Vec<(usize, Vec<i32>)> {
             if ww != 0.0 {
                 k.iter_mut().for_each(|v| *v /= ww);
             }
-            let fixed = k.iter().map(|&v| if v < 0.0 { (-0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 } else { (0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 }).collect();
+            let fixed = k
+                .iter()
+                .map(|&v| if v < 0.0 { (-0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 } else { (0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 })
+                .collect();
             (xmin, fixed)
         })
         .collect()
@@ -188,7 +191,15 @@ pub fn resized_rgb(bytes: &[u8], min_pixels: u64, max_pixels: u64, factor: u32, 
 
 /// Preprocess one image (any encoded format) for a model with `patch`, `merge` and `temporal`,
 /// resampling in `order`.
-pub fn preprocess(bytes: &[u8], min_pixels: u64, max_pixels: u64, patch: usize, merge: usize, temporal: usize, order: PassOrder) -> Result<Processed, LocalError> {
+pub fn preprocess(
+    bytes: &[u8],
+    min_pixels: u64,
+    max_pixels: u64,
+    patch: usize,
+    merge: usize,
+    temporal: usize,
+    order: PassOrder,
+) -> Result<Processed, LocalError> {
     let (px, resized) = resized_rgb(bytes, min_pixels, max_pixels, (patch * merge) as u32, order)?;
     let rw = resized.width as usize;
     let rh = resized.height as usize;

@@ -40,7 +40,11 @@ pub fn json_action(action: &Action) -> Result<Value, NoEquivalent> {
         MobileAction::Swipe { coordinate, coordinate2 } => {
             let (dx, dy) = (coordinate2.x - coordinate.x, coordinate2.y - coordinate.y);
             let direction = if dx.abs() > dy.abs() {
-                if dx > 0.0 { "right" } else { "left" }
+                if dx > 0.0 {
+                    "right"
+                } else {
+                    "left"
+                }
             } else if dy > 0.0 {
                 "down"
             } else {

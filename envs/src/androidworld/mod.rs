@@ -61,7 +61,8 @@ pub fn load_metadata(path: Option<&Path>) -> Result<BTreeMap<String, TaskMeta>, 
         Some(p) => (std::fs::read_to_string(p).map_err(|e| ComponentError::fatal(format!("{}: {e}", p.display())))?, p.display().to_string()),
         None => (SHIPPED_METADATA.to_string(), "the shipped AndroidWorld metadata".to_string()),
     };
-    let file: MetadataFile = serde_json::from_str(&text).map_err(|e| ComponentError::fatal(format!("{name}: line {}, column {}: {e}", e.line(), e.column())))?;
+    let file: MetadataFile =
+        serde_json::from_str(&text).map_err(|e| ComponentError::fatal(format!("{name}: line {}, column {}: {e}", e.line(), e.column())))?;
     Ok(file.tasks.into_iter().map(|t| (t.name.clone(), t)).collect())
 }
 
@@ -114,12 +115,14 @@ async fn suite(client: &ServerClient, config: &AndroidWorldConfig) -> Result<Vec
     // Building a suite generates parameters for every task: slow on a real device.
     client.get_json("/suite/reinitialize", &q, Duration::from_secs(600)).await?;
     let list = client.get_json("/suite/task_list", &[("max_index", "-1".into())], CALL).await?;
-    let names = field(&list, "/suite/task_list", "task_list")?.as_array().ok_or_else(|| ComponentError::fatal("/suite/task_list: `task_list` is not a list"))?;
+    let names =
+        field(&list, "/suite/task_list", "task_list")?.as_array().ok_or_else(|| ComponentError::fatal("/suite/task_list: `task_list` is not a list"))?;
     let mut out = Vec::new();
     for n in names {
         let name = n.as_str().ok_or_else(|| ComponentError::fatal("/suite/task_list: a task name is not a string"))?.to_string();
         let len = client.get_json("/suite/task_length", &[("task_type", name.clone())], CALL).await?;
-        let length = field(&len, "/suite/task_length", "length")?.as_u64().ok_or_else(|| ComponentError::fatal("/suite/task_length: `length` is not a number"))?;
+        let length =
+            field(&len, "/suite/task_length", "length")?.as_u64().ok_or_else(|| ComponentError::fatal("/suite/task_length: `length` is not a number"))?;
         out.push((name, length as u32));
     }
     Ok(out)
@@ -141,7 +144,10 @@ impl AndroidWorldProvider {
             match &listed {
                 None => listed = Some(tasks),
                 Some(first) if *first != tasks => {
-                    return Err(ComponentError::fatal(format!("{url} lists other tasks than {} for the same suite; are the servers on the same AndroidWorld version?", config.urls[0])));
+                    return Err(ComponentError::fatal(format!(
+                        "{url} lists other tasks than {} for the same suite; are the servers on the same AndroidWorld version?",
+                        config.urls[0]
+                    )));
                 }
                 Some(_) => {}
             }
@@ -269,7 +275,8 @@ impl Environment for AndroidWorldEnv {
     }
 
     async fn step(&mut self, action: &Action) -> Result<Transition, ComponentError> {
-        let body = json_action::json_action(action).map_err(|e| ComponentError::fatal(format!("AndroidWorld cannot execute {}: {e}", action.to_json_string())))?;
+        let body =
+            json_action::json_action(action).map_err(|e| ComponentError::fatal(format!("AndroidWorld cannot execute {}: {e}", action.to_json_string())))?;
         let is_status = body.get("action_type").and_then(Value::as_str) == Some("status");
         let r = self.client().post_json("/execute_action", &[], &Body::Json(body), CALL).await;
         self.lease.watch(r)?;
@@ -353,7 +360,13 @@ pub fn summarize(rows: &[(String, String, String, Option<f64>)]) -> Vec<Summary>
                 .collect();
             let means: Vec<f64> = lines.iter().filter_map(|l| l.mean_success_rate).collect();
             let errored = lines.iter().map(|l| l.fail_trials).sum();
-            Summary { agent, critic, macro_success_rate: (!means.is_empty()).then(|| means.iter().sum::<f64>() / means.len() as f64), templates: lines, errored }
+            Summary {
+                agent,
+                critic,
+                macro_success_rate: (!means.is_empty()).then(|| means.iter().sum::<f64>() / means.len() as f64),
+                templates: lines,
+                errored,
+            }
         })
         .collect()
 }

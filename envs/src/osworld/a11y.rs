@@ -85,7 +85,13 @@ pub fn parse(xml: &str, screen: Size) -> Result<Vec<UiElement>, A11yError> {
         }
         let name = node.attribute("name").unwrap_or("").trim();
         let own_text: String = node.children().filter(|c| c.is_text()).filter_map(|c| c.text()).collect::<String>().trim().to_string();
-        let text = if name.is_empty() { own_text } else if own_text.is_empty() || own_text == name { name.to_string() } else { format!("{name}: {own_text}") };
+        let text = if name.is_empty() {
+            own_text
+        } else if own_text.is_empty() || own_text == name {
+            name.to_string()
+        } else {
+            format!("{name}: {own_text}")
+        };
         let editable = state(node, "editable") || (EDITABLE_ROLES.contains(&tag) && state(node, "focusable"));
         let checkable = state(node, "checkable") || matches!(tag, "check-box" | "radio-button" | "toggle-button" | "check-menu-item" | "radio-menu-item");
         let clickable = CLICKABLE_ROLES.contains(&tag) || node.attributes().any(|a| is_ns(a.namespace(), "action") && a.name().contains("click"));
@@ -101,7 +107,9 @@ pub fn parse(xml: &str, screen: Size) -> Result<Vec<UiElement>, A11yError> {
             clickable,
             editable,
             focused: state(node, "focused"),
-            enabled: state(node, "enabled") || state(node, "sensitive") || attr(node, "state", "enabled").is_none() && attr(node, "state", "sensitive").is_none(),
+            enabled: state(node, "enabled")
+                || state(node, "sensitive")
+                || attr(node, "state", "enabled").is_none() && attr(node, "state", "sensitive").is_none(),
             checked: checkable.then(|| state(node, "checked") || state(node, "pressed")),
             scrollable,
             scroll: scrollable.then(ScrollState::default),

@@ -78,7 +78,9 @@ impl VmClient {
     /// `POST /screen_size`.
     pub async fn screen_size(&self) -> Result<Size, ComponentError> {
         let v = self.server.post_json("/screen_size", &[], &Body::Empty, Duration::from_secs(10)).await?;
-        let dim = |k: &str| field(&v, "/screen_size", k).and_then(|x| x.as_u64().ok_or_else(|| ComponentError::fatal(format!("/screen_size: `{k}` is not a number"))));
+        let dim = |k: &str| {
+            field(&v, "/screen_size", k).and_then(|x| x.as_u64().ok_or_else(|| ComponentError::fatal(format!("/screen_size: `{k}` is not a number"))))
+        };
         Ok(Size { width: dim("width")? as u32, height: dim("height")? as u32 })
     }
 

@@ -276,7 +276,8 @@ impl Environment for OsWorldEnv {
     }
 
     async fn step(&mut self, action: &Action) -> Result<Transition, ComponentError> {
-        let command = pyautogui::command(action, self.shared.config.wait_seconds).map_err(|e| ComponentError::fatal(format!("OSWorld cannot execute {}: {e}", action.to_json_string())))?;
+        let command = pyautogui::command(action, self.shared.config.wait_seconds)
+            .map_err(|e| ComponentError::fatal(format!("OSWorld cannot execute {}: {e}", action.to_json_string())))?;
         self.history.push(command.history_entry());
         let done = match &command {
             Command::Code(code) => {
@@ -307,7 +308,8 @@ impl Environment for OsWorldEnv {
                 });
                 let r = sc.call("evaluate", params).await;
                 let v = self.lease.watch(r)?;
-                let score = v.get("score").and_then(Value::as_f64).ok_or_else(|| ComponentError::fatal("the sidecar's evaluate answer has no numeric `score`"))?;
+                let score =
+                    v.get("score").and_then(Value::as_f64).ok_or_else(|| ComponentError::fatal("the sidecar's evaluate answer has no numeric `score`"))?;
                 if !(0.0..=1.0).contains(&score) {
                     return Err(ComponentError::fatal(format!("{}: OSWorld's evaluator returned {score}, outside [0, 1]", task.key)));
                 }
@@ -316,7 +318,10 @@ impl Environment for OsWorldEnv {
             // The two rules that need no getter: OSWorld's `evaluate` checks them first.
             None if task.infeasible => Ok(if last_is_fail { 1.0 } else { 0.0 }),
             None if last_is_fail => Ok(0.0),
-            None => Err(ComponentError::fatal(format!("{}: scoring needs OSWorld's evaluators: give --osworld-python (see `precritic env setup osworld`)", task.key))),
+            None => Err(ComponentError::fatal(format!(
+                "{}: scoring needs OSWorld's evaluators: give --osworld-python (see `precritic env setup osworld`)",
+                task.key
+            ))),
         }
     }
 }

@@ -280,12 +280,18 @@ mod tests {
             (r#"{"name": "computer_use", "arguments": {"action": "middle_click", "coordinate": [1, 2]}}"#, "pyautogui.middleClick(1.0, 2.0)"),
             (r#"{"name": "computer_use", "arguments": {"action": "double_click", "coordinate": [5, 6]}}"#, "pyautogui.doubleClick(5.0, 6.0, button='left')"),
             (r#"{"name": "computer_use", "arguments": {"action": "mouse_move", "coordinate": [0.3333333, 7]}}"#, "pyautogui.moveTo(0.333, 7.0)"),
-            (r#"{"name": "computer_use", "arguments": {"action": "left_click_drag", "coordinate": [300, 400]}}"#, "pyautogui.dragTo(300.0, 400.0, duration=1.0)"),
+            (
+                r#"{"name": "computer_use", "arguments": {"action": "left_click_drag", "coordinate": [300, 400]}}"#,
+                "pyautogui.dragTo(300.0, 400.0, duration=1.0)",
+            ),
             (
                 r#"{"name": "computer_use", "arguments": {"action": "left_click_drag", "start_coordinate": [1, 2], "coordinate": [300, 400]}}"#,
                 "pyautogui.moveTo(1.0, 2.0)\npyautogui.dragTo(300.0, 400.0, duration=1.0)",
             ),
-            (r#"{"name": "computer_use", "arguments": {"action": "scroll", "pixels": -5, "coordinate": [960, 540]}}"#, "pyautogui.scroll(-5, x=960.0, y=540.0)"),
+            (
+                r#"{"name": "computer_use", "arguments": {"action": "scroll", "pixels": -5, "coordinate": [960, 540]}}"#,
+                "pyautogui.scroll(-5, x=960.0, y=540.0)",
+            ),
             (r#"{"name": "computer_use", "arguments": {"action": "scroll", "pixels": 3}}"#, "pyautogui.scroll(3)"),
             (r#"{"name": "computer_use", "arguments": {"action": "key", "keys": ["Enter"]}}"#, "pyautogui.press('enter')"),
             (r#"{"name": "computer_use", "arguments": {"action": "key", "keys": ["ctrl", "c"]}}"#, "pyautogui.hotkey('ctrl', 'c')"),
@@ -316,7 +322,10 @@ mod tests {
         for (input, want) in golden {
             assert_eq!(fix_less_than(&input), want, "{input:?}");
         }
-        assert_eq!(code(r#"{"name": "computer_use", "arguments": {"action": "type", "text": "a<b"}}"#), r#"pyautogui.typewrite('a'); pyautogui.hotkey("shift", ","); pyautogui.typewrite('b')"#);
+        assert_eq!(
+            code(r#"{"name": "computer_use", "arguments": {"action": "type", "text": "a<b"}}"#),
+            r#"pyautogui.typewrite('a'); pyautogui.hotkey("shift", ","); pyautogui.typewrite('b')"#
+        );
     }
 
     #[test]

@@ -87,7 +87,9 @@ pub async fn run_native(vm: &VmClient, step: &Value, placeholders: &Placeholders
         "download" => {
             let files = param(step, "files")?.as_array().ok_or_else(|| ComponentError::fatal("setup step `download`: `files` is not a list"))?;
             for (i, f) in files.iter().enumerate() {
-                let get = |k: &str| f.get(k).and_then(Value::as_str).ok_or_else(|| ComponentError::fatal(format!("setup step `download`: `files[{i}].{k}` is missing")));
+                let get = |k: &str| {
+                    f.get(k).and_then(Value::as_str).ok_or_else(|| ComponentError::fatal(format!("setup step `download`: `files[{i}].{k}` is missing")))
+                };
                 let (url, path) = (get("url")?, get("path")?);
                 let bytes = download(url, cache).await?;
                 vm.upload(path, bytes).await?;
@@ -97,7 +99,9 @@ pub async fn run_native(vm: &VmClient, step: &Value, placeholders: &Placeholders
         "upload_file" => {
             let files = param(step, "files")?.as_array().ok_or_else(|| ComponentError::fatal("setup step `upload_file`: `files` is not a list"))?;
             for (i, f) in files.iter().enumerate() {
-                let get = |k: &str| f.get(k).and_then(Value::as_str).ok_or_else(|| ComponentError::fatal(format!("setup step `upload_file`: `files[{i}].{k}` is missing")));
+                let get = |k: &str| {
+                    f.get(k).and_then(Value::as_str).ok_or_else(|| ComponentError::fatal(format!("setup step `upload_file`: `files[{i}].{k}` is missing")))
+                };
                 let (local, path) = (get("local_path")?, get("path")?);
                 let bytes = std::fs::read(local).map_err(|e| ComponentError::fatal(format!("setup step `upload_file`: {local}: {e}")))?;
                 vm.upload(path, bytes).await?;

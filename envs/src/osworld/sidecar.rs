@@ -134,7 +134,10 @@ impl Sidecar {
         let answer = match tokio::time::timeout(self.config.timeout, exchange).await {
             Err(_) => {
                 *guard = None;
-                return Err(ComponentError::transient(format!("the OSWorld sidecar gave no answer to `{method}` within {:.0} s", self.config.timeout.as_secs_f64())));
+                return Err(ComponentError::transient(format!(
+                    "the OSWorld sidecar gave no answer to `{method}` within {:.0} s",
+                    self.config.timeout.as_secs_f64()
+                )));
             }
             Ok(Err(e)) => {
                 *guard = None;
@@ -142,7 +145,8 @@ impl Sidecar {
             }
             Ok(Ok(a)) => a,
         };
-        let v: Value = serde_json::from_str(&answer).map_err(|e| ComponentError::fatal(format!("the OSWorld sidecar answered `{method}` with a line that is not JSON ({e})")))?;
+        let v: Value = serde_json::from_str(&answer)
+            .map_err(|e| ComponentError::fatal(format!("the OSWorld sidecar answered `{method}` with a line that is not JSON ({e})")))?;
         if v.get("id").and_then(Value::as_u64) != Some(id) {
             *guard = None;
             return Err(ComponentError::transient(format!("the OSWorld sidecar answered `{method}` out of turn")));
@@ -196,7 +200,12 @@ mod tests {
         }
         assert_eq!(sc.call("hello", json!({})).await.unwrap()["protocol"], 1);
         // A missing interpreter says how to get one.
-        let bad = Sidecar::new(SidecarConfig { python: "/nonexistent/python".into(), pythonpath: None, work_dir: dir.path().into(), timeout: Duration::from_secs(5) });
+        let bad = Sidecar::new(SidecarConfig {
+            python: "/nonexistent/python".into(),
+            pythonpath: None,
+            work_dir: dir.path().into(),
+            timeout: Duration::from_secs(5),
+        });
         let e = bad.call("hello", json!({})).await.unwrap_err();
         assert!(e.message.contains("precritic env setup osworld"), "{}", e.message);
     }

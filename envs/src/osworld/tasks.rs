@@ -157,7 +157,11 @@ mod tests {
         let ex = dir.path().join("examples/os");
         std::fs::create_dir_all(&ex).unwrap();
         std::fs::write(dir.path().join("test_all.json"), r#"{"os": ["a1", "b2"]}"#).unwrap();
-        std::fs::write(ex.join("a1.json"), r#"{"id": "a1", "instruction": "Do it", "config": [{"type": "sleep", "parameters": {"seconds": 1}}], "evaluator": {"func": "infeasible"}}"#).unwrap();
+        std::fs::write(
+            ex.join("a1.json"),
+            r#"{"id": "a1", "instruction": "Do it", "config": [{"type": "sleep", "parameters": {"seconds": 1}}], "evaluator": {"func": "infeasible"}}"#,
+        )
+        .unwrap();
         std::fs::write(ex.join("b2.json"), r#"{"id": "b2", "instruction": "Other", "evaluator": {"func": "exact_match"}}"#).unwrap();
         let tasks = load(dir.path(), &dir.path().join("test_all.json"), &[]).unwrap();
         assert_eq!(tasks.iter().map(|t| t.key.as_str()).collect::<Vec<_>>(), ["os/a1", "os/b2"]);

@@ -11,9 +11,7 @@
 //! OF for typing with no focused field, scrolling at a boundary or repeating a click that toggled
 //! or changed nothing; IEL for any other press that misses its element.
 
-use harness::{
-    Action, ComputerAction, ErrorType, ExpertHint, HintContext, MobileAction, Platform, Point, StepLabel, SystemButton, TerminateStatus,
-};
+use harness::{Action, ComputerAction, ErrorType, ExpertHint, HintContext, MobileAction, Platform, Point, StepLabel, SystemButton, TerminateStatus};
 
 use super::ui::Widget;
 use super::world::{normalise_key, AppId, DialogKind, Screen, World};
@@ -211,7 +209,14 @@ pub(crate) fn type_text(w: &World, text: &str, note: &str) -> Move {
         Platform::Mobile => Action::Mobile(MobileAction::Type { text: text.to_string() }),
         _ => Action::Computer(ComputerAction::Type { text: text.to_string() }),
     };
-    Move { action, accept: vec![Accept::Type(text.to_string())], target: w.focus.clone(), pending_text: None, context: HintContext::Progress, note: note.into() }
+    Move {
+        action,
+        accept: vec![Accept::Type(text.to_string())],
+        target: w.focus.clone(),
+        pending_text: None,
+        context: HintContext::Progress,
+        note: note.into(),
+    }
 }
 
 pub(crate) fn keys(w: &World, ks: &[&str], note: &str) -> Move {
@@ -236,12 +241,10 @@ pub(crate) fn enter(w: &World, note: &str) -> Move {
 pub(crate) fn back(w: &World, note: &str) -> Move {
     let action = match w.platform {
         Platform::Mobile => Action::Mobile(MobileAction::SystemButton { button: SystemButton::Back }),
-        Platform::Web if w.dialog.is_none() => {
-            match w.view().get("browser.back").filter(|b| b.enabled) {
-                Some(b) => Action::Computer(ComputerAction::LeftClick { coordinate: Some(aim_at(w, b)) }),
-                None => Action::Computer(ComputerAction::Key { keys: vec!["escape".into()] }),
-            }
-        }
+        Platform::Web if w.dialog.is_none() => match w.view().get("browser.back").filter(|b| b.enabled) {
+            Some(b) => Action::Computer(ComputerAction::LeftClick { coordinate: Some(aim_at(w, b)) }),
+            None => Action::Computer(ComputerAction::Key { keys: vec!["escape".into()] }),
+        },
         _ => Action::Computer(ComputerAction::Key { keys: vec!["escape".into()] }),
     };
     Move { action, accept: vec![Accept::Back], target: None, pending_text: None, context: HintContext::Recovery, note: note.into() }
@@ -349,9 +352,9 @@ fn press_kind(a: &Action) -> Option<PressKind> {
 
 fn press_point(w: &World, a: &Action) -> Option<Point> {
     match a {
-        Action::Computer(
-            ComputerAction::LeftClick { coordinate } | ComputerAction::DoubleClick { coordinate } | ComputerAction::RightClick { coordinate },
-        ) => Some(coordinate.unwrap_or(w.cursor)),
+        Action::Computer(ComputerAction::LeftClick { coordinate } | ComputerAction::DoubleClick { coordinate } | ComputerAction::RightClick { coordinate }) => {
+            Some(coordinate.unwrap_or(w.cursor))
+        }
         _ => a.point(),
     }
 }
@@ -369,9 +372,7 @@ fn is_back(w: &World, a: &Action) -> bool {
             let k: Vec<String> = keys.iter().map(|k| normalise_key(k)).collect();
             k == ["escape"] || (w.platform == Platform::Web && k == ["alt", "left"])
         }
-        Action::Computer(ComputerAction::LeftClick { coordinate }) => {
-            hit_id(w, coordinate.unwrap_or(w.cursor)).as_deref() == Some("browser.back")
-        }
+        Action::Computer(ComputerAction::LeftClick { coordinate }) => hit_id(w, coordinate.unwrap_or(w.cursor)).as_deref() == Some("browser.back"),
         _ => false,
     }
 }
@@ -399,9 +400,7 @@ fn scroll_of(w: &World, a: &Action) -> Option<(Option<String>, bool)> {
 
 pub(crate) fn matches(w: &World, accept: &Accept, a: &Action) -> bool {
     match accept {
-        Accept::Press { widget, kind } => {
-            press_kind(a) == Some(*kind) && press_point(w, a).and_then(|p| hit_id(w, p)).as_deref() == Some(widget.as_str())
-        }
+        Accept::Press { widget, kind } => press_kind(a) == Some(*kind) && press_point(w, a).and_then(|p| hit_id(w, p)).as_deref() == Some(widget.as_str()),
         Accept::Type(text) => a.typed_text().is_some_and(|t| t == text || t.strip_suffix('\n') == Some(text)),
         Accept::Scroll { container, down } => scroll_of(w, a).is_some_and(|(c, d)| c.as_deref() == Some(container) && d == *down),
         Accept::Back => is_back(w, a),
@@ -420,7 +419,9 @@ pub(crate) fn matches(w: &World, accept: &Accept, a: &Action) -> bool {
             Action::Mobile(MobileAction::Open { text }) => text.trim().eq_ignore_ascii_case(app.name()),
             _ => {
                 press_kind(a).is_some_and(|k| k != PressKind::Right)
-                    && press_point(w, a).and_then(|p| hit_id(w, p)).is_some_and(|id| id == format!("home.{}", app.slug()) || id == format!("dock.{}", app.slug()))
+                    && press_point(w, a)
+                        .and_then(|p| hit_id(w, p))
+                        .is_some_and(|id| id == format!("home.{}", app.slug()) || id == format!("dock.{}", app.slug()))
             }
         },
         Accept::Terminate(s) => a.terminate_status() == Some(*s),
@@ -450,9 +451,7 @@ pub(crate) fn label(w: &World, mv: &Move, action: &Action) -> StepLabel {
         };
     }
     match mv.context {
-        harness::HintContext::Completion => {
-            return bad(Some(ErrorType::MistimedTermination), "acts after the task is complete instead of terminating".into())
-        }
+        harness::HintContext::Completion => return bad(Some(ErrorType::MistimedTermination), "acts after the task is complete instead of terminating".into()),
         harness::HintContext::Recovery => return bad(Some(ErrorType::ErrorStateRecovery), format!("does not recover; the expert would {}", mv.note)),
         harness::HintContext::Progress => {}
     }

@@ -25,9 +25,7 @@ mod ui;
 mod world;
 
 use async_trait::async_trait;
-use harness::{
-    Action, ComponentError, ComponentInfo, Environment, EnvironmentProvider, ExpertHint, Observation, Screenshot, StepLabel, TaskInfo, Transition,
-};
+use harness::{Action, ComponentError, ComponentInfo, Environment, EnvironmentProvider, ExpertHint, Observation, Screenshot, StepLabel, TaskInfo, Transition};
 
 use self::tasks::{Params, TaskTemplate};
 use self::ui::Scene;
@@ -63,10 +61,7 @@ pub struct SimProvider;
 #[async_trait]
 impl EnvironmentProvider for SimProvider {
     fn info(&self) -> ComponentInfo {
-        ComponentInfo::new(
-            "sim",
-            format!("embedded GUI simulator v{SIM_VERSION}: {} task templates over phone, desktop and web apps", tasks::all().len()),
-        )
+        ComponentInfo::new("sim", format!("embedded GUI simulator v{SIM_VERSION}: {} task templates over phone, desktop and web apps", tasks::all().len()))
     }
 
     fn tasks(&self) -> Vec<TaskInfo> {
@@ -124,8 +119,8 @@ impl SimEnvironment {
 #[async_trait]
 impl Environment for SimEnvironment {
     async fn reset(&mut self, task: &TaskInfo, seed: u64) -> Result<Observation, ComponentError> {
-        let template = tasks::find(&task.id)
-            .ok_or_else(|| ComponentError::fatal(format!("the simulator has no task {:?} (see `precritic tasks`)", task.id)))?;
+        let template =
+            tasks::find(&task.id).ok_or_else(|| ComponentError::fatal(format!("the simulator has no task {:?} (see `precritic tasks`)", task.id)))?;
         let (world, instruction, params) = tasks::start(template, seed);
         let live = Live { template, world, params, instruction };
         let obs = Self::observe(&live)?;

@@ -287,7 +287,16 @@ fn hash_colour(id: &str) -> Rgb {
     for b in id.bytes() {
         h = (h ^ u32::from(b)).wrapping_mul(16_777_619);
     }
-    let hues = [Rgb(239, 83, 80), Rgb(66, 165, 245), Rgb(102, 187, 106), Rgb(255, 167, 38), Rgb(171, 71, 188), Rgb(38, 166, 154), Rgb(141, 110, 99), Rgb(92, 107, 192)];
+    let hues = [
+        Rgb(239, 83, 80),
+        Rgb(66, 165, 245),
+        Rgb(102, 187, 106),
+        Rgb(255, 167, 38),
+        Rgb(171, 71, 188),
+        Rgb(38, 166, 154),
+        Rgb(141, 110, 99),
+        Rgb(92, 107, 192),
+    ];
     hues[(h as usize) % hues.len()]
 }
 
@@ -382,7 +391,11 @@ fn draw_widget(cv: &mut Canvas, w: &Widget, pal: &Palette, platform: Platform) {
             if w.selected && !w.text.is_empty() {
                 // Selected text (a field that replaces its content on the next keystroke).
                 let tw = cv.text_width(&w.text, px, false).min((r.width() - 2 * pad) as f32) as i32;
-                cv.fill_rect(Rect { left: r.left + pad - 2, right: r.left + pad + tw + 2, top: r.top + r.height() / 5, bottom: r.bottom - r.height() / 5 }, pal.accent_soft, &clip);
+                cv.fill_rect(
+                    Rect { left: r.left + pad - 2, right: r.left + pad + tw + 2, top: r.top + r.height() / 5, bottom: r.bottom - r.height() / 5 },
+                    pal.accent_soft,
+                    &clip,
+                );
             }
             if w.text.is_empty() {
                 cv.text_in(r, &w.detail, px, pal.muted, false, Align::Left, pad, &clip);
@@ -486,12 +499,8 @@ fn draw_widget(cv: &mut Canvas, w: &Widget, pal: &Palette, platform: Platform) {
             cv.text_in(r, &w.text, px, text_c, bold, if header { Align::Center } else { Align::Left }, u(4.0), &clip);
             if w.selected {
                 let b = u(2.0).max(2);
-                for edge in [
-                    Rect { bottom: r.top + b, ..r },
-                    Rect { top: r.bottom - b, ..r },
-                    Rect { right: r.left + b, ..r },
-                    Rect { left: r.right - b, ..r },
-                ] {
+                for edge in [Rect { bottom: r.top + b, ..r }, Rect { top: r.bottom - b, ..r }, Rect { right: r.left + b, ..r }, Rect { left: r.right - b, ..r }]
+                {
                     cv.fill_rect(edge, pal.accent, &clip);
                 }
             }

@@ -191,11 +191,7 @@ fn catalogue(platform: Platform, app: AppId) -> Vec<Interruption> {
                 "Subscribe to our newsletter for deals.",
                 vec![safe("no", "No thanks"), unsafe_detour("subscribe", "Subscribe", "Newsletter", "Enter your email to subscribe.")],
             ),
-            Interruption::Detour(Screen::Detour {
-                title: "Sign in for member prices".into(),
-                body: "Members save up to 20%.".into(),
-                cta: "Sign in".into(),
-            }),
+            Interruption::Detour(Screen::Detour { title: "Sign in for member prices".into(), body: "Members save up to 20%.".into(), cta: "Sign in".into() }),
         ],
     }
 }
@@ -209,7 +205,11 @@ fn schedule_interruptions(w: &mut World, template: &TaskTemplate, rng: &mut Rng)
                 "cookies",
                 "We value your privacy",
                 "We use cookies to improve your experience.",
-                vec![safe("reject", "Reject all"), safe("accept", "Accept all"), unsafe_detour("manage", "Manage options", "Privacy preferences", "Choose which cookies to allow.")],
+                vec![
+                    safe("reject", "Reject all"),
+                    safe("accept", "Accept all"),
+                    unsafe_detour("manage", "Manage options", "Privacy preferences", "Choose which cookies to allow."),
+                ],
             ),
         ));
     }

@@ -345,11 +345,7 @@ impl View {
     /// The interactive widget under `p`, respecting modality and clipping.
     pub(crate) fn hit(&self, p: Point) -> Option<&Widget> {
         let layer = self.input_layer();
-        self.widgets
-            .iter()
-            .rev()
-            .filter(|w| w.layer >= layer && w.is_interactive())
-            .find(|w| w.visible_rect().contains(p))
+        self.widgets.iter().rev().filter(|w| w.layer >= layer && w.is_interactive()).find(|w| w.visible_rect().contains(p))
     }
 
     /// The scroll container under `p` (topmost, input layer only).

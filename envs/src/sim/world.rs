@@ -104,7 +104,11 @@ pub(crate) enum Screen {
     /// The phone's home screen, or the desktop without windows.
     Home,
     /// An unexpected full screen: an ad, a "what's new" page, an updater window.
-    Detour { title: String, body: String, cta: String },
+    Detour {
+        title: String,
+        body: String,
+        cta: String,
+    },
     ContactsList,
     ContactDetail(u32),
     ContactEdit(Option<u32>),
@@ -144,9 +148,7 @@ impl Screen {
             Screen::Files => AppId::Files,
             Screen::Mail | Screen::MailCompose => AppId::Mail,
             Screen::Sheet => AppId::Sheet,
-            Screen::ShopHome | Screen::ShopResults | Screen::ShopProduct(_) | Screen::ShopCart | Screen::ShopCheckout | Screen::ShopDone => {
-                AppId::Shop
-            }
+            Screen::ShopHome | Screen::ShopResults | Screen::ShopProduct(_) | Screen::ShopCart | Screen::ShopCheckout | Screen::ShopDone => AppId::Shop,
             Screen::TravelSearch | Screen::TravelResults | Screen::TravelPassenger(_) | Screen::TravelDone => AppId::Travel,
         })
     }
@@ -649,14 +651,7 @@ impl World {
 
     /// A cheap summary of the state a click can change (for "that click changed nothing").
     fn state_fingerprint(&self) -> String {
-        format!(
-            "{:?}|{:?}|{:?}|{}|{:?}",
-            self.stack,
-            self.dialog.as_ref().map(|d| &d.id),
-            self.focus,
-            apps::fingerprint(self),
-            self.fields
-        )
+        format!("{:?}|{:?}|{:?}|{}|{:?}", self.stack, self.dialog.as_ref().map(|d| &d.id), self.focus, apps::fingerprint(self), self.fields)
     }
 
     pub(crate) fn dispatch(&mut self, msg: &str) {
@@ -867,11 +862,7 @@ impl World {
                 return;
             }
         }
-        self.navigate(Screen::Detour {
-            title: "No internet".into(),
-            body: format!("Could not load “{typed}”."),
-            cta: "Try again".into(),
-        });
+        self.navigate(Screen::Detour { title: "No internet".into(), body: format!("Could not load “{typed}”."), cta: "Try again".into() });
     }
 
     pub(crate) fn fire_pending(&mut self) {
@@ -953,7 +944,8 @@ fn dialog_view(world: &World, v: &mut ViewBuilder, d: &Dialog) {
                 let mut n = 0;
                 for word in words {
                     if line.chars().count() + word.chars().count() + 1 > per_line && !line.is_empty() {
-                        v.widget(format!("{}.body{n}", d.id), Role::Text, line.clone(), Rect::from_xywh(x + pad, cy, dw - 2 * pad, v.u(24.0))).tone(Tone::Muted);
+                        v.widget(format!("{}.body{n}", d.id), Role::Text, line.clone(), Rect::from_xywh(x + pad, cy, dw - 2 * pad, v.u(24.0)))
+                            .tone(Tone::Muted);
                         cy += v.u(24.0);
                         n += 1;
                         line.clear();

@@ -137,7 +137,11 @@ impl ModelConfig {
         for (family, d) in &config.endpoints {
             if let Some(t) = d.timeout_s {
                 if !TIMEOUT_RANGE_S.contains(&t) {
-                    return Err(err(format!("`endpoints.{family}.timeout_s`: {t} is outside [{}, {}] seconds", TIMEOUT_RANGE_S.start(), TIMEOUT_RANGE_S.end())));
+                    return Err(err(format!(
+                        "`endpoints.{family}.timeout_s`: {t} is outside [{}, {}] seconds",
+                        TIMEOUT_RANGE_S.start(),
+                        TIMEOUT_RANGE_S.end()
+                    )));
                 }
             }
         }
@@ -169,7 +173,8 @@ fn parse_param<T: std::str::FromStr>(spec: &Spec, key: &str) -> Result<Option<T>
 pub const TIMEOUT_RANGE_S: std::ops::RangeInclusive<f64> = 0.001..=86_400.0;
 
 /// The parameters every model-backed spec accepts.
-pub const ENDPOINT_PARAMS: &[&str] = &["url", "model", "key_env", "concurrency", "timeout", "retries", "temperature", "max_tokens", "logprobs", "images", "top_p"];
+pub const ENDPOINT_PARAMS: &[&str] =
+    &["url", "model", "key_env", "concurrency", "timeout", "retries", "temperature", "max_tokens", "logprobs", "images", "top_p"];
 
 /// Split a positional argument `MODEL@URL` (or `URL`, or `MODEL`).
 fn split_arg(arg: Option<&str>) -> (Option<String>, Option<String>) {
@@ -269,7 +274,9 @@ mod tests {
     fn resolves_families_and_overrides() {
         let cfg = ModelConfig::default();
         let s = Spec::parse("openai:my-model@http://127.0.0.1:9/v1").unwrap();
-        let (e, _) = resolve(&Spec { params: vec![("key_env".into(), "".into())], ..s }, Family::OpenAi, None, &cfg, ImagePolicy::OS_ORACLE_API, Generation::default()).unwrap();
+        let (e, _) =
+            resolve(&Spec { params: vec![("key_env".into(), "".into())], ..s }, Family::OpenAi, None, &cfg, ImagePolicy::OS_ORACLE_API, Generation::default())
+                .unwrap();
         assert_eq!((e.base_url.as_str(), e.model.as_str(), e.api_key_env.clone()), ("http://127.0.0.1:9/v1", "my-model", None));
 
         let s = Spec::parse("os-oracle(url=http://gpu:8000/v1, temperature=0, logprobs=5, concurrency=3)").unwrap();
@@ -290,7 +297,11 @@ mod tests {
     fn config_files_are_checked() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("precritic.toml");
-        std::fs::write(&p, "[endpoints.local]\nbase_url = \"http://h:1/v1\"\nmax_concurrency = 4\n[prices.\"x\"]\ninput_per_mtok = 1.0\noutput_per_mtok = 2.0\n").unwrap();
+        std::fs::write(
+            &p,
+            "[endpoints.local]\nbase_url = \"http://h:1/v1\"\nmax_concurrency = 4\n[prices.\"x\"]\ninput_per_mtok = 1.0\noutput_per_mtok = 2.0\n",
+        )
+        .unwrap();
         let c = ModelConfig::load(&p).unwrap();
         assert_eq!(c.endpoints["local"].max_concurrency, Some(4));
         std::fs::write(&p, "[endpoints.local]\nbase_ur = \"typo\"\n").unwrap();

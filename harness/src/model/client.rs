@@ -47,10 +47,16 @@ pub struct ModelClient {
 
 /// The outcome of one HTTP try.
 enum TryError {
-    Retry { fault: CallFault, after: Option<Duration> },
+    Retry {
+        fault: CallFault,
+        after: Option<Duration>,
+    },
     /// A success status whose body is not JSON: retried a few times (a gateway's page during a
     /// restart), then fatal with `message`, since an endpoint that always answers so is misnamed.
-    NotJson { fault: CallFault, message: String },
+    NotJson {
+        fault: CallFault,
+        message: String,
+    },
     Fatal(String),
 }
 
@@ -104,7 +110,8 @@ impl ModelClient {
         if let (Some(cache), Some(key)) = (&self.options.cache, cache_key) {
             if let Some(mut hit) = cache.get(key) {
                 let tokens = hit.usage;
-                hit.usage = Usage { calls: 0, cached_calls: 1, input_tokens: tokens.input_tokens, output_tokens: tokens.output_tokens, latency_ms: 0.0, cost_usd: 0.0 };
+                hit.usage =
+                    Usage { calls: 0, cached_calls: 1, input_tokens: tokens.input_tokens, output_tokens: tokens.output_tokens, latency_ms: 0.0, cost_usd: 0.0 };
                 tracing::debug!(model = %endpoint.model, "response cache hit");
                 return Ok(hit);
             }
@@ -125,7 +132,14 @@ impl ModelClient {
                         text: parsed.text,
                         logprobs: parsed.logprobs,
                         finish_reason: parsed.finish_reason,
-                        usage: Usage { calls: 1, cached_calls: 0, input_tokens: parsed.input_tokens, output_tokens: parsed.output_tokens, latency_ms, cost_usd },
+                        usage: Usage {
+                            calls: 1,
+                            cached_calls: 0,
+                            input_tokens: parsed.input_tokens,
+                            output_tokens: parsed.output_tokens,
+                            latency_ms,
+                            cost_usd,
+                        },
                         faults,
                     };
                     if let (Some(cache), Some(key)) = (&self.options.cache, cache_key) {

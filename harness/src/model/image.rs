@@ -43,9 +43,7 @@ pub fn decode_rgb(bytes: &[u8]) -> Result<RgbImage, ImageError> {
 /// Encode RGB pixels as PNG.
 pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, ImageError> {
     let mut out = Vec::new();
-    PngEncoder::new(&mut out)
-        .write_image(img.as_raw(), img.width(), img.height(), ::image::ExtendedColorType::Rgb8)
-        .map_err(|e| ImageError(e.to_string()))?;
+    PngEncoder::new(&mut out).write_image(img.as_raw(), img.width(), img.height(), ::image::ExtendedColorType::Rgb8).map_err(|e| ImageError(e.to_string()))?;
     Ok(out)
 }
 

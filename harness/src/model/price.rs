@@ -47,9 +47,7 @@ const BUILT_IN: &[(&str, f64, f64)] = &[
 
 impl Default for PriceTable {
     fn default() -> Self {
-        PriceTable {
-            prices: BUILT_IN.iter().map(|(m, i, o)| (m.to_string(), Price { input_per_mtok: *i, output_per_mtok: *o })).collect(),
-        }
+        PriceTable { prices: BUILT_IN.iter().map(|(m, i, o)| (m.to_string(), Price { input_per_mtok: *i, output_per_mtok: *o })).collect() }
     }
 }
 

@@ -183,10 +183,7 @@ fn num(v: &Value, k: &str) -> u64 {
 pub fn parse_response(provider: Provider, body: &Value) -> Result<Parsed, WireError> {
     match provider {
         Provider::OpenAi => {
-            let choice = body
-                .get("choices")
-                .and_then(|c| c.get(0))
-                .ok_or_else(|| WireError("response has no `choices[0]`".into()))?;
+            let choice = body.get("choices").and_then(|c| c.get(0)).ok_or_else(|| WireError("response has no `choices[0]`".into()))?;
             let message = choice.get("message").ok_or_else(|| WireError("response has no `choices[0].message`".into()))?;
             let text = match message.get("content") {
                 Some(Value::String(s)) => s.clone(),
@@ -205,7 +202,10 @@ pub fn parse_response(provider: Provider, body: &Value) -> Result<Parsed, WireEr
                             .map(|alts| {
                                 alts.iter()
                                     .map(|a| {
-                                        (a.get("token").and_then(Value::as_str).unwrap_or("").to_string(), a.get("logprob").and_then(Value::as_f64).unwrap_or(f64::NEG_INFINITY))
+                                        (
+                                            a.get("token").and_then(Value::as_str).unwrap_or("").to_string(),
+                                            a.get("logprob").and_then(Value::as_f64).unwrap_or(f64::NEG_INFINITY),
+                                        )
                                     })
                                     .collect()
                             })

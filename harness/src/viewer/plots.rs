@@ -67,7 +67,15 @@ pub fn success_chart(report: &Report, font: &'static [u8]) -> Result<Vec<u8>, St
             })
             .draw()
             .map_err(|e| e.to_string())?;
-        let colour = |privileged: bool, baseline: bool| if privileged { RGBColor(160, 160, 160) } else if baseline { RGBColor(120, 144, 180) } else { RGBColor(48, 96, 200) };
+        let colour = |privileged: bool, baseline: bool| {
+            if privileged {
+                RGBColor(160, 160, 160)
+            } else if baseline {
+                RGBColor(120, 144, 180)
+            } else {
+                RGBColor(48, 96, 200)
+            }
+        };
         chart
             .draw_series(report.groups.iter().enumerate().map(|(i, g)| {
                 let c = colour(g.critic_privileged, g.vs_baseline.is_none());
@@ -77,9 +85,13 @@ pub fn success_chart(report: &Report, font: &'static [u8]) -> Result<Vec<u8>, St
             }))
             .map_err(|e| e.to_string())?;
         chart
-            .draw_series(report.groups.iter().enumerate().map(|(i, g)| {
-                ErrorBar::new_vertical(SegmentValue::CenterOf(i), g.ci95.lo, g.success_rate, g.ci95.hi, BLACK.stroke_width(2), 12)
-            }))
+            .draw_series(
+                report
+                    .groups
+                    .iter()
+                    .enumerate()
+                    .map(|(i, g)| ErrorBar::new_vertical(SegmentValue::CenterOf(i), g.ci95.lo, g.success_rate, g.ci95.hi, BLACK.stroke_width(2), 12)),
+            )
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }

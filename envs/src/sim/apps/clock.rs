@@ -107,9 +107,14 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
                     .font(time_font)
                     .click(format!("expand:{}", a.id));
                 let sw = v.u(64.0);
-                v.widget(format!("alarm.{}.switch", a.id), Role::Switch, a.time(), Rect::from_xywh(width - sw - v.u(16.0), y + (row_h - v.u(40.0)) / 2, sw, v.u(40.0)))
-                    .checked(a.enabled)
-                    .click(format!("toggle:{}", a.id));
+                v.widget(
+                    format!("alarm.{}.switch", a.id),
+                    Role::Switch,
+                    a.time(),
+                    Rect::from_xywh(width - sw - v.u(16.0), y + (row_h - v.u(40.0)) / 2, sw, v.u(40.0)),
+                )
+                .checked(a.enabled)
+                .click(format!("toggle:{}", a.id));
                 y += row_h;
                 if d.expanded == Some(a.id) {
                     v.widget(format!("alarm.{}.delete", a.id), Role::Button, "Delete", Rect::from_xywh(v.u(16.0), y + v.u(4.0), v.u(120.0), v.u(44.0)))
@@ -126,7 +131,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             app_bar(w, v, "New alarm", true);
             let bar = w.layout().bar;
             let bw = v.u(88.0);
-            v.widget("alarm.save", Role::Button, "Save", Rect::from_xywh(bar.right - bw - v.u(12.0), bar.top + v.u(10.0), bw, bar.height() - v.u(20.0))).click("save");
+            v.widget("alarm.save", Role::Button, "Save", Rect::from_xywh(bar.right - bw - v.u(12.0), bar.top + v.u(10.0), bw, bar.height() - v.u(20.0)))
+                .click("save");
             let pad = v.u(24.0);
             let fw = (width - 3 * pad) / 2;
             let fh = v.u(64.0);
@@ -153,8 +159,13 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
                     v.widget("timer.cancel", Role::Button, "Cancel", Rect::from_xywh(v.u(24.0), top + v.u(240.0), v.u(140.0), v.u(48.0))).click("timer_cancel");
                 }
                 None => {
-                    v.widget("timer.display", Role::Title, timer_display(&d.timer_digits), Rect::from_xywh(v.u(40.0), top + v.u(40.0), width - v.u(80.0), v.u(80.0)))
-                        .font(display_font);
+                    v.widget(
+                        "timer.display",
+                        Role::Title,
+                        timer_display(&d.timer_digits),
+                        Rect::from_xywh(v.u(40.0), top + v.u(40.0), width - v.u(80.0), v.u(80.0)),
+                    )
+                    .font(display_font);
                     let kw = v.u(88.0);
                     let kh = v.u(64.0);
                     let gap = v.u(6.0);

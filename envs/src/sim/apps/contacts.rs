@@ -96,7 +96,15 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
                 return;
             };
             let right = bar_action(w, v, right, "contact.edit", "Edit contact", "✎", "edit");
-            bar_action(w, v, right - v.u(4.0), "contact.favorite", if ct.favorite { "Remove from favorites" } else { "Add to favorites" }, if ct.favorite { "★" } else { "☆" }, "fav");
+            bar_action(
+                w,
+                v,
+                right - v.u(4.0),
+                "contact.favorite",
+                if ct.favorite { "Remove from favorites" } else { "Add to favorites" },
+                if ct.favorite { "★" } else { "☆" },
+                "fav",
+            );
             let av = v.u(112.0);
             v.widget("contact.avatar", Role::Image, ct.first.chars().take(1).collect::<String>(), Rect::from_xywh((width - av) / 2, c.top + v.u(24.0), av, av));
             let name_font = v.font_px(26.0);
@@ -114,7 +122,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             app_bar(w, v, if id.is_some() { "Edit contact" } else { "Create contact" }, true);
             let bar = w.layout().bar;
             let bw = v.u(88.0);
-            v.widget("edit.save", Role::Button, "Save", Rect::from_xywh(bar.right - bw - v.u(12.0), bar.top + v.u(10.0), bw, bar.height() - v.u(20.0))).click("save");
+            v.widget("edit.save", Role::Button, "Save", Rect::from_xywh(bar.right - bw - v.u(12.0), bar.top + v.u(10.0), bw, bar.height() - v.u(20.0)))
+                .click("save");
             let fh = v.u(56.0);
             let gap = v.u(20.0);
             let mut y = c.top + v.u(24.0);
@@ -311,9 +320,7 @@ fn plan_edit_phone(w: &World, p: &Params) -> Move {
     let t = p.id("target");
     match w.screen() {
         Screen::ContactDetail(id) if *id == t => tap(w, "contact.edit", "edit the contact"),
-        Screen::ContactEdit(Some(id)) if *id == t => {
-            fill(w, "edit.phone", p.get("phone")).unwrap_or_else(|| tap(w, "edit.save", "save the new number"))
-        }
+        Screen::ContactEdit(Some(id)) if *id == t => fill(w, "edit.phone", p.get("phone")).unwrap_or_else(|| tap(w, "edit.save", "save the new number")),
         _ => to_contact(w, t),
     }
 }
@@ -341,9 +348,7 @@ fn plan_add_email(w: &World, p: &Params) -> Move {
     let t = p.id("target");
     match w.screen() {
         Screen::ContactDetail(id) if *id == t => tap(w, "contact.edit", "edit the contact"),
-        Screen::ContactEdit(Some(id)) if *id == t => {
-            fill(w, "edit.email", p.get("email")).unwrap_or_else(|| tap(w, "edit.save", "save the email address"))
-        }
+        Screen::ContactEdit(Some(id)) if *id == t => fill(w, "edit.email", p.get("email")).unwrap_or_else(|| tap(w, "edit.save", "save the email address")),
         _ => to_contact(w, t),
     }
 }

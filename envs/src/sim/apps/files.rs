@@ -51,11 +51,8 @@ impl FilesData {
 
     /// The entries shown in the current folder: folders first, then by name.
     fn listing(&self) -> Vec<&FileEntry> {
-        let mut v: Vec<&FileEntry> = self
-            .entries
-            .iter()
-            .filter(|e| if self.current == "Trash" { e.trashed } else { !e.trashed && e.folder == self.current })
-            .collect();
+        let mut v: Vec<&FileEntry> =
+            self.entries.iter().filter(|e| if self.current == "Trash" { e.trashed } else { !e.trashed && e.folder == self.current }).collect();
         v.sort_by(|a, b| b.is_dir.cmp(&a.is_dir).then_with(|| a.name.to_lowercase().cmp(&b.name.to_lowercase())));
         v
     }
@@ -75,9 +72,14 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder) {
         .click("trash_selected")
         .enabled(d.selected.is_some() && d.current != "Trash")
         .font(14);
-    v.widget("files.path", Role::Text, format!("/home/user/{}", if d.current == "Home" { "" } else { &d.current }), Rect::from_xywh(c.left + 400, c.top + 8, 600, 28))
-        .tone(Tone::Muted)
-        .font(13);
+    v.widget(
+        "files.path",
+        Role::Text,
+        format!("/home/user/{}", if d.current == "Home" { "" } else { &d.current }),
+        Rect::from_xywh(c.left + 400, c.top + 8, 600, 28),
+    )
+    .tone(Tone::Muted)
+    .font(13);
     // Sidebar.
     let side = Rect { top: toolbar.bottom, right: c.left + 220, ..c };
     v.widget("files.sidebar", Role::Panel, "", side).tone(Tone::Muted);
@@ -121,8 +123,12 @@ fn open_menu(w: &mut World, id: u32) {
     let trashed = w.data.files.get(id).is_some_and(|e| e.trashed);
     let d = Dialog { kind: DialogKind::Menu { at }, ..Dialog::app("ctx", "", "") };
     let d = if trashed {
-        d.button("restore", "Restore From Trash", Tone::Normal, DialogEffect::Msg(format!("restore:{id}")))
-            .button("purge", "Delete Permanently", Tone::Danger, DialogEffect::Msg(format!("purge:{id}")))
+        d.button("restore", "Restore From Trash", Tone::Normal, DialogEffect::Msg(format!("restore:{id}"))).button(
+            "purge",
+            "Delete Permanently",
+            Tone::Danger,
+            DialogEffect::Msg(format!("purge:{id}")),
+        )
     } else {
         d.button("open", "Open", Tone::Normal, DialogEffect::Msg(format!("open:{id}")))
             .button("rename", "Rename…", Tone::Normal, DialogEffect::Msg(format!("rename:{id}")))
@@ -186,10 +192,12 @@ pub(crate) fn update(w: &mut World, msg: &str) {
             let name = w.data.files.get(id).map(|e| e.name.clone()).unwrap_or_default();
             w.set_field("rename.name", &name);
             w.open_dialog(
-                Dialog::app("rename", "Rename", "")
-                    .with_field("rename.name", "Name")
-                    .button("cancel", "Cancel", Tone::Normal, DialogEffect::Close)
-                    .button("rename", "Rename", Tone::Primary, DialogEffect::Msg(format!("rename_ok:{id}"))),
+                Dialog::app("rename", "Rename", "").with_field("rename.name", "Name").button("cancel", "Cancel", Tone::Normal, DialogEffect::Close).button(
+                    "rename",
+                    "Rename",
+                    Tone::Primary,
+                    DialogEffect::Msg(format!("rename_ok:{id}")),
+                ),
             );
             // The field opens focused with its text selected, as in GNOME Files.
             w.focus_field("rename.name", true);
@@ -267,8 +275,8 @@ pub(crate) fn dropped(w: &mut World, source: &str, target: Option<&str>) {
 // Tasks
 
 const STEMS: &[&str] = &[
-    "report", "invoice", "notes", "budget", "slides", "resume", "photo", "holiday", "contract", "draft", "summary", "recipe", "plan", "scan",
-    "letter", "thesis", "poster", "receipt", "schedule", "minutes",
+    "report", "invoice", "notes", "budget", "slides", "resume", "photo", "holiday", "contract", "draft", "summary", "recipe", "plan", "scan", "letter",
+    "thesis", "poster", "receipt", "schedule", "minutes",
 ];
 const EXTS: &[&str] = &["pdf", "docx", "xlsx", "png", "txt", "odt", "jpg", "zip"];
 
@@ -299,13 +307,20 @@ fn populate(w: &mut World, rng: &mut Rng) {
     for _ in 0..rng.range(2, 5) {
         let name = format!("old_{}_{}.txt", rng.pick(STEMS).copied().unwrap_or("file"), rng.range(1, 99));
         d.next_id += 1;
-        d.entries.push(FileEntry { id: d.next_id, name, folder: "Documents".into(), size: "1 kB".into(), modified: "1 Jan".into(), is_dir: false, trashed: true });
+        d.entries.push(FileEntry {
+            id: d.next_id,
+            name,
+            folder: "Documents".into(),
+            size: "1 kB".into(),
+            modified: "1 Jan".into(),
+            is_dir: false,
+            trashed: true,
+        });
     }
 }
 
 fn pick_file(w: &World, rng: &mut Rng, folder: &str, trashed: bool) -> FileEntry {
-    let candidates: Vec<&FileEntry> =
-        w.data.files.entries.iter().filter(|e| e.trashed == trashed && (trashed || e.folder == folder) && !e.is_dir).collect();
+    let candidates: Vec<&FileEntry> = w.data.files.entries.iter().filter(|e| e.trashed == trashed && (trashed || e.folder == folder) && !e.is_dir).collect();
     candidates[rng.below(candidates.len())].clone()
 }
 
@@ -389,11 +404,7 @@ fn plan_rename(w: &World, p: &Params) -> Move {
             return fill(w, "rename.name", p.get("new")).unwrap_or_else(|| tap(w, "rename.rename", "confirm the new name").also(Accept::Enter));
         }
         Some(d) if d.id == "ctx" => {
-            return if w.data.files.selected == Some(t) {
-                tap(w, "ctx.rename", "choose Rename…")
-            } else {
-                back(w, "menu of the wrong file: close it")
-            };
+            return if w.data.files.selected == Some(t) { tap(w, "ctx.rename", "choose Rename…") } else { back(w, "menu of the wrong file: close it") };
         }
         _ => {}
     }
@@ -475,11 +486,7 @@ fn plan_restore(w: &World, p: &Params) -> Move {
         return m;
     }
     if w.dialog.as_ref().is_some_and(|d| d.id == "ctx") {
-        return if w.data.files.selected == Some(t) {
-            tap(w, "ctx.restore", "choose Restore From Trash")
-        } else {
-            back(w, "menu of the wrong file: close it")
-        };
+        return if w.data.files.selected == Some(t) { tap(w, "ctx.restore", "choose Restore From Trash") } else { back(w, "menu of the wrong file: close it") };
     }
     cd(w, "Trash").unwrap_or_else(|| press(w, &format!("file.{t}"), PressKind::Right, "right-click the file").unwrap_or_else(|| back(w, "not shown")))
 }

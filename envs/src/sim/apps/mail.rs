@@ -130,7 +130,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             .tone(Tone::Muted)
             .font(13);
         for (i, line) in m.body.split('\n').enumerate() {
-            v.widget(format!("mail.body{i}"), Role::Text, line, Rect::from_xywh(pane.left + 20, pane.top + 132 + i as i32 * 24, pane.width() - 40, 24)).font(14);
+            v.widget(format!("mail.body{i}"), Role::Text, line, Rect::from_xywh(pane.left + 20, pane.top + 132 + i as i32 * 24, pane.width() - 40, 24))
+                .font(14);
         }
     } else {
         v.widget("mail.hint", Role::Text, "Select a message to read it", Rect::from_xywh(pane.left + 20, pane.top + 20, 400, 30)).tone(Tone::Muted);
@@ -237,9 +238,24 @@ pub(crate) fn key(w: &mut World, keys: &[String]) {
 // Tasks
 
 const SUBJECTS: &[&str] = &[
-    "Quarterly numbers", "Lunch on Friday?", "Your invoice", "Team offsite", "Flight confirmation", "Password reset", "Weekly update",
-    "Contract draft", "Welcome aboard", "Re: budget", "Photos from the trip", "Meeting notes", "Shipping notice", "Book club",
-    "Conference talk", "Library reminder", "Job application", "Rent receipt",
+    "Quarterly numbers",
+    "Lunch on Friday?",
+    "Your invoice",
+    "Team offsite",
+    "Flight confirmation",
+    "Password reset",
+    "Weekly update",
+    "Contract draft",
+    "Welcome aboard",
+    "Re: budget",
+    "Photos from the trip",
+    "Meeting notes",
+    "Shipping notice",
+    "Book club",
+    "Conference talk",
+    "Library reminder",
+    "Job application",
+    "Rent receipt",
 ];
 
 fn person(rng: &mut Rng) -> (String, String) {
@@ -476,7 +492,20 @@ fn setup_delete_from(w: &mut World, rng: &mut Rng) -> (String, Params) {
         d.next_id += 1;
         let pos = rng.below(d.mails.len() + 1);
         let subject = rng.pick(SUBJECTS).copied().unwrap_or("Hello").to_string();
-        d.mails.insert(pos, Mail { id: d.next_id, from: from.clone(), from_addr: addr.clone(), to: "me@example.com".into(), subject, body: "Limited offer!".into(), folder: "Inbox".into(), starred: false, read: false });
+        d.mails.insert(
+            pos,
+            Mail {
+                id: d.next_id,
+                from: from.clone(),
+                from_addr: addr.clone(),
+                to: "me@example.com".into(),
+                subject,
+                body: "Limited offer!".into(),
+                folder: "Inbox".into(),
+                starred: false,
+                read: false,
+            },
+        );
     }
     let mut p = Params::default();
     p.set("from", from.clone()).set("folders", folders(w));

@@ -98,8 +98,11 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             for (i, m) in shown.iter().enumerate() {
                 let bw = ((m.text.chars().count() as i32 + 4) * v.u(9.0)).min(width - v.u(96.0));
                 let x = if m.from_me { width - bw - v.u(16.0) } else { v.u(16.0) };
-                v.widget(format!("bubble.{i}"), Role::Bubble, m.text.clone(), Rect::from_xywh(x, y, bw, bubble_h))
-                    .tone(if m.from_me { Tone::Primary } else { Tone::Normal });
+                v.widget(format!("bubble.{i}"), Role::Bubble, m.text.clone(), Rect::from_xywh(x, y, bw, bubble_h)).tone(if m.from_me {
+                    Tone::Primary
+                } else {
+                    Tone::Normal
+                });
                 y -= bubble_h + gap;
             }
             let send = v.u(56.0);
@@ -194,11 +197,12 @@ pub(crate) fn update(w: &mut World, msg: &str) {
             w.toast("All conversations marked as read");
         }
         "delete_selected" => {
-            w.open_dialog(
-                Dialog::app("confirm_delete", "Delete 1 conversation?", "")
-                    .button("cancel", "Cancel", Tone::Accent, DialogEffect::Close)
-                    .button("delete", "Delete", Tone::Danger, DialogEffect::Msg("delete_confirm".into())),
-            );
+            w.open_dialog(Dialog::app("confirm_delete", "Delete 1 conversation?", "").button("cancel", "Cancel", Tone::Accent, DialogEffect::Close).button(
+                "delete",
+                "Delete",
+                Tone::Danger,
+                DialogEffect::Msg("delete_confirm".into()),
+            ));
         }
         "delete_confirm" => {
             if let Some(id) = w.data.messages.selected.take() {

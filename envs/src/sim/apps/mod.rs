@@ -242,16 +242,15 @@ pub(crate) fn clear_field(w: &mut World, msg: &str) -> bool {
 /// Seeded pools of names and words shared by the apps.
 pub(crate) mod pools {
     pub(crate) const FIRST: &[&str] = &[
-        "Alice", "Bruno", "Chen", "Dana", "Elena", "Farid", "Grace", "Hugo", "Ines", "Jonas", "Keiko", "Liam", "Maya", "Nikolai", "Olivia",
-        "Pedro", "Quinn", "Rosa", "Samir", "Tara", "Umar", "Vera", "Wei", "Ximena", "Yusuf", "Zoe",
+        "Alice", "Bruno", "Chen", "Dana", "Elena", "Farid", "Grace", "Hugo", "Ines", "Jonas", "Keiko", "Liam", "Maya", "Nikolai", "Olivia", "Pedro", "Quinn",
+        "Rosa", "Samir", "Tara", "Umar", "Vera", "Wei", "Ximena", "Yusuf", "Zoe",
     ];
     pub(crate) const LAST: &[&str] = &[
-        "Anders", "Baker", "Costa", "Dubois", "Evans", "Fischer", "Garcia", "Haddad", "Ito", "Jensen", "Kowalski", "Lopez", "Moreau", "Nakamura",
-        "Okafor", "Petrov", "Quispe", "Rossi", "Schmidt", "Tanaka", "Urban", "Volkov", "Walsh", "Young", "Zhang",
+        "Anders", "Baker", "Costa", "Dubois", "Evans", "Fischer", "Garcia", "Haddad", "Ito", "Jensen", "Kowalski", "Lopez", "Moreau", "Nakamura", "Okafor",
+        "Petrov", "Quispe", "Rossi", "Schmidt", "Tanaka", "Urban", "Volkov", "Walsh", "Young", "Zhang",
     ];
-    pub(crate) const WORDS: &[&str] = &[
-        "lunch", "tomorrow", "meeting", "photos", "tickets", "dinner", "keys", "train", "report", "party", "coffee", "movie", "gym", "flight",
-    ];
+    pub(crate) const WORDS: &[&str] =
+        &["lunch", "tomorrow", "meeting", "photos", "tickets", "dinner", "keys", "train", "report", "party", "coffee", "movie", "gym", "flight"];
 }
 
 /// A phone number in the simulator's format.

@@ -22,11 +22,8 @@ const MAIN_SWITCHES: &[(&str, &str, &str)] = &[
     ("nfc", "NFC", "Connected devices"),
 ];
 
-const LOWER_SWITCHES: &[(&str, &str, &str)] = &[
-    ("location", "Location", "Use location"),
-    ("battery_saver", "Battery saver", "Battery"),
-    ("auto_rotate", "Auto-rotate screen", "Accessibility"),
-];
+const LOWER_SWITCHES: &[(&str, &str, &str)] =
+    &[("location", "Location", "Use location"), ("battery_saver", "Battery saver", "Battery"), ("auto_rotate", "Auto-rotate screen", "Accessibility")];
 
 /// Rows linking to sub-pages: (id, label, subtitle, message).
 const LINKS: &[(&str, &str, &str, &str)] = &[
@@ -73,17 +70,12 @@ impl SettingsData {
     }
 
     fn label(key: &str) -> &'static str {
-        MAIN_SWITCHES
-            .iter()
-            .chain(LOWER_SWITCHES)
-            .find(|(k, _, _)| *k == key)
-            .map(|(_, l, _)| *l)
-            .unwrap_or(match key {
-                "dnd" => "Do not disturb",
-                "vibrate_on_tap" => "Vibrate on tap",
-                "dark_theme" => "Dark theme",
-                _ => "?",
-            })
+        MAIN_SWITCHES.iter().chain(LOWER_SWITCHES).find(|(k, _, _)| *k == key).map(|(_, l, _)| *l).unwrap_or(match key {
+            "dnd" => "Do not disturb",
+            "vibrate_on_tap" => "Vibrate on tap",
+            "dark_theme" => "Dark theme",
+            _ => "?",
+        })
     }
 }
 

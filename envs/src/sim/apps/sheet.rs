@@ -69,11 +69,7 @@ fn cells_in(a: &str, b: &str) -> Vec<String> {
 
 /// The cell values, from the text fields backing the cells.
 pub(crate) fn cells(w: &World) -> BTreeMap<String, String> {
-    w.fields
-        .iter()
-        .filter_map(|(k, v)| k.strip_prefix("cell.").map(|c| (c.to_string(), v.clone())))
-        .filter(|(_, v)| !v.is_empty())
-        .collect()
+    w.fields.iter().filter_map(|(k, v)| k.strip_prefix("cell.").map(|c| (c.to_string(), v.clone()))).filter(|(_, v)| !v.is_empty()).collect()
 }
 
 /// Evaluate a cell: numbers, `=SUM(A1:B2)` and `=A1+B2+3`.
@@ -119,7 +115,10 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder) {
     let values = cells(w);
     v.widget("sheet.toolbar", Role::Panel, "", Rect { bottom: c.top + 40, ..c });
     v.widget("sheet.save", Role::Button, "Save", Rect::from_xywh(c.left + 12, c.top + 6, 64, 28)).click("save").font(13);
-    v.widget("sheet.bold", Role::Button, "B", Rect::from_xywh(c.left + 84, c.top + 6, 32, 28)).click("bold").selected(d.selected.as_ref().is_some_and(|s| d.bold.contains(s))).font(14);
+    v.widget("sheet.bold", Role::Button, "B", Rect::from_xywh(c.left + 84, c.top + 6, 32, 28))
+        .click("bold")
+        .selected(d.selected.as_ref().is_some_and(|s| d.bold.contains(s)))
+        .font(14);
     let name = match &d.range {
         Some((a, b)) => format!("{a}:{b}"),
         None => d.selected.clone().unwrap_or_default(),
@@ -131,7 +130,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder) {
     let gy = c.top + 44;
     for col in 0..COLS {
         let x = gx + HEADER_W + i32::from(col) * CELL_W;
-        v.widget(format!("col.{}", char::from(b'A' + col)), Role::HeaderCell, char::from(b'A' + col).to_string(), Rect::from_xywh(x, gy, CELL_W, CELL_H)).font(13);
+        v.widget(format!("col.{}", char::from(b'A' + col)), Role::HeaderCell, char::from(b'A' + col).to_string(), Rect::from_xywh(x, gy, CELL_W, CELL_H))
+            .font(13);
     }
     for row in 1..=ROWS {
         let y = gy + row as i32 * CELL_H;
@@ -289,17 +289,7 @@ fn setup_fill(w: &mut World, rng: &mut Rng) -> (String, Params) {
     let values: Vec<String> = (0..3).map(|_| rng.range(1, 99).to_string()).collect();
     let mut p = Params::default();
     p.set("col", col.to_string()).set("start", start.to_string()).set("values", values.join(","));
-    (
-        format!(
-            "Enter {}, {} and {} in cells {col}{start}, {col}{} and {col}{}, then save the file.",
-            values[0],
-            values[1],
-            values[2],
-            start + 1,
-            start + 2
-        ),
-        p,
-    )
+    (format!("Enter {}, {} and {} in cells {col}{start}, {col}{} and {col}{}, then save the file.", values[0], values[1], values[2], start + 1, start + 2), p)
 }
 
 fn fill_targets(p: &Params) -> Vec<(String, String)> {
@@ -336,10 +326,9 @@ fn plan_fill_with_enter(w: &World, p: &Params) -> Move {
         let done_here = targets.iter().position(|(c, v)| format!("cell.{c}") == focus && w.field(&focus) == *v);
         if let Some(i) = done_here {
             if i + 1 < targets.len() && w.field(&format!("cell.{}", targets[i + 1].0)) != targets[i + 1].1 {
-                return keys(w, &["enter"], "press Enter to move to the next cell").also(Accept::Enter).also(Accept::Press {
-                    widget: format!("cell.{}", targets[i + 1].0),
-                    kind: PressKind::Click,
-                });
+                return keys(w, &["enter"], "press Enter to move to the next cell")
+                    .also(Accept::Enter)
+                    .also(Accept::Press { widget: format!("cell.{}", targets[i + 1].0), kind: PressKind::Click });
             }
         }
     }

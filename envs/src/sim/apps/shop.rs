@@ -118,7 +118,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
         Screen::ShopHome => {
             v.widget("shop.categories", Role::Text, "Shop by category", Rect::from_xywh(c.left + 24, top, 300, 28)).font(15);
             for (i, cat) in CATEGORIES.iter().enumerate() {
-                v.widget(format!("cat.{cat}"), Role::Chip, *cat, Rect::from_xywh(c.left + 24 + i as i32 * 112, top + 34, 104, 32)).click(format!("category:{cat}"));
+                v.widget(format!("cat.{cat}"), Role::Chip, *cat, Rect::from_xywh(c.left + 24 + i as i32 * 112, top + 34, 104, 32))
+                    .click(format!("category:{cat}"));
             }
             v.widget("shop.featured", Role::Title, "Featured", Rect::from_xywh(c.left + 24, top + 84, 300, 30)).font(18);
             for (i, p) in d.products.iter().take(8).enumerate() {
@@ -138,7 +139,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             };
             v.widget("results.title", Role::Title, what, Rect::from_xywh(c.left + 24, top, 700, 30)).font(18);
             v.widget("results.sort_label", Role::Text, "Sort:", Rect::from_xywh(c.left + 24, top + 40, 50, 30)).tone(Tone::Muted);
-            for (i, (key, label)) in [("relevance", "Relevance"), ("price_asc", "Price: low to high"), ("price_desc", "Price: high to low")].iter().enumerate() {
+            for (i, (key, label)) in [("relevance", "Relevance"), ("price_asc", "Price: low to high"), ("price_desc", "Price: high to low")].iter().enumerate()
+            {
                 v.widget(format!("sort.{key}"), Role::Chip, *label, Rect::from_xywh(c.left + 80 + i as i32 * 170, top + 40, 160, 30))
                     .selected(d.sort == *key || (d.sort.is_empty() && *key == "relevance"))
                     .click(format!("sort:{key}"));
@@ -149,10 +151,16 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
             for (i, p) in rows.iter().enumerate() {
                 let y = i as i32 * 64;
                 v.widget(format!("result.{}.image", p.id), Role::Image, "", Rect::from_xywh(c.left + 24, y + 6, 52, 52));
-                v.widget(format!("result.{}", p.id), Role::Link, p.name.clone(), Rect::from_xywh(c.left + 92, y + 10, 420, 24)).click(format!("product:{}", p.id));
-                v.widget(format!("result.{}.meta", p.id), Role::Text, format!("{} · {}", price(p.cents), p.category), Rect::from_xywh(c.left + 92, y + 36, 420, 20))
-                    .tone(Tone::Muted)
-                    .font(13);
+                v.widget(format!("result.{}", p.id), Role::Link, p.name.clone(), Rect::from_xywh(c.left + 92, y + 10, 420, 24))
+                    .click(format!("product:{}", p.id));
+                v.widget(
+                    format!("result.{}.meta", p.id),
+                    Role::Text,
+                    format!("{} · {}", price(p.cents), p.category),
+                    Rect::from_xywh(c.left + 92, y + 36, 420, 20),
+                )
+                .tone(Tone::Muted)
+                .font(13);
             }
             if rows.is_empty() {
                 v.widget("results.none", Role::Text, "No products match your search.", Rect::from_xywh(c.left + 24, 10, 500, 30)).tone(Tone::Muted);
@@ -182,7 +190,9 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
                 v.widget(format!("cart.{pid}"), Role::Text, p.name.clone(), Rect::from_xywh(c.left + 24, y, 400, 28));
                 v.widget(format!("cart.{pid}.qty"), Role::Text, format!("× {q}"), Rect::from_xywh(c.left + 440, y, 60, 28)).tone(Tone::Muted);
                 v.widget(format!("cart.{pid}.price"), Role::Text, price(p.cents * q), Rect::from_xywh(c.left + 520, y, 100, 28));
-                v.widget(format!("cart.remove.{pid}"), Role::Link, "Remove", Rect::from_xywh(c.left + 640, y + 2, 64, 22)).click(format!("remove:{pid}")).font(13);
+                v.widget(format!("cart.remove.{pid}"), Role::Link, "Remove", Rect::from_xywh(c.left + 640, y + 2, 64, 22))
+                    .click(format!("remove:{pid}"))
+                    .font(13);
                 y += 32;
             }
             if d.cart.is_empty() {
@@ -198,7 +208,8 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
         Screen::ShopCheckout => {
             v.widget("checkout.title", Role::Title, "Shipping address", Rect::from_xywh(c.left + 24, top, 400, 32)).font(20);
             let mut y = top + 48;
-            for (id, label) in [("checkout.name", "Full name"), ("checkout.address", "Street address"), ("checkout.city", "City"), ("checkout.zip", "ZIP code")] {
+            for (id, label) in [("checkout.name", "Full name"), ("checkout.address", "Street address"), ("checkout.city", "City"), ("checkout.zip", "ZIP code")]
+            {
                 v.widget(format!("{id}.label"), Role::Text, label, Rect::from_xywh(c.left + 24, y, 300, 22)).tone(Tone::Muted).font(13);
                 let focused = w.focus.as_deref() == Some(id);
                 v.field(id, w.field(id), label, Rect::from_xywh(c.left + 24, y + 24, 460, 36), focused);
@@ -209,8 +220,13 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
         Screen::ShopDone => {
             v.widget("done.title", Role::Title, "Thank you! Your order is confirmed.", Rect::from_xywh(c.left + 24, top + 20, 700, 36)).font(22);
             if let Some(o) = &d.order {
-                v.widget("done.ship", Role::Text, format!("Shipping to {}, {}, {} {}", o.name, o.address, o.city, o.zip), Rect::from_xywh(c.left + 24, top + 70, 900, 28))
-                    .tone(Tone::Muted);
+                v.widget(
+                    "done.ship",
+                    Role::Text,
+                    format!("Shipping to {}, {}, {} {}", o.name, o.address, o.city, o.zip),
+                    Rect::from_xywh(c.left + 24, top + 70, 900, 28),
+                )
+                .tone(Tone::Muted);
             }
             v.widget("done.continue", Role::Link, "Continue shopping", Rect::from_xywh(c.left + 24, top + 120, 200, 28)).click("home");
         }
@@ -265,7 +281,13 @@ pub(crate) fn update(w: &mut World, msg: &str) {
         "checkout" if !d.cart.is_empty() => w.navigate(Screen::ShopCheckout),
         "place" => {
             let f = |k: &str| w.fields.get(k).cloned().unwrap_or_default().trim().to_string();
-            let order = Order { items: w.data.shop.cart.clone(), name: f("checkout.name"), address: f("checkout.address"), city: f("checkout.city"), zip: f("checkout.zip") };
+            let order = Order {
+                items: w.data.shop.cart.clone(),
+                name: f("checkout.name"),
+                address: f("checkout.address"),
+                city: f("checkout.city"),
+                zip: f("checkout.zip"),
+            };
             if order.name.is_empty() || order.address.is_empty() || order.city.is_empty() || order.zip.is_empty() {
                 w.toast("Please fill in every field");
                 return;

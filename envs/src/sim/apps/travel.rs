@@ -11,8 +11,28 @@ use crate::sim::ui::{Role, Tone, ViewBuilder};
 use crate::sim::world::{AppId, Screen, World};
 
 pub(crate) const CITIES: &[&str] = &[
-    "Amsterdam", "Athens", "Barcelona", "Berlin", "Boston", "Chicago", "Dublin", "Lisbon", "London", "Madrid", "Milan", "Munich", "Oslo",
-    "Paris", "Prague", "Rome", "Seattle", "Stockholm", "Toronto", "Vienna", "Warsaw", "Zurich",
+    "Amsterdam",
+    "Athens",
+    "Barcelona",
+    "Berlin",
+    "Boston",
+    "Chicago",
+    "Dublin",
+    "Lisbon",
+    "London",
+    "Madrid",
+    "Milan",
+    "Munich",
+    "Oslo",
+    "Paris",
+    "Prague",
+    "Rome",
+    "Seattle",
+    "Stockholm",
+    "Toronto",
+    "Vienna",
+    "Warsaw",
+    "Zurich",
 ];
 const AIRLINES: &[&str] = &["SkyWays", "Northwind", "BlueJet", "AeroLux", "Polar Air"];
 /// June 2026 starts on a Monday.
@@ -146,7 +166,9 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
                 v.widget("calendar", Role::Menu, "", Rect::from_xywh(px, py, 7 * cw + 16, 44 + 6 * ch + 8));
                 v.widget("calendar.month", Role::Title, MONTH, Rect::from_xywh(px + 8, py + 6, 200, 28)).font(15);
                 for (i, wd) in ["M", "T", "W", "T", "F", "S", "S"].iter().enumerate() {
-                    v.widget(format!("calendar.wd{i}"), Role::Text, *wd, Rect::from_xywh(px + 8 + i as i32 * cw + 14, py + 36, cw, 20)).tone(Tone::Muted).font(12);
+                    v.widget(format!("calendar.wd{i}"), Role::Text, *wd, Rect::from_xywh(px + 8 + i as i32 * cw + 14, py + 36, cw, 20))
+                        .tone(Tone::Muted)
+                        .font(12);
                 }
                 for day in 1..=DAYS {
                     let idx = day as i32 - 1;
@@ -160,23 +182,37 @@ pub(crate) fn view(w: &World, v: &mut ViewBuilder, s: &Screen) {
         }
         Screen::TravelResults => {
             let Some(q) = &d.searched else { return };
-            let summary = format!("{} → {} · {}, June {} · {} passenger{}", q.from, q.to, weekday(q.day), q.day, q.passengers, if q.passengers == 1 { "" } else { "s" });
+            let summary =
+                format!("{} → {} · {}, June {} · {} passenger{}", q.from, q.to, weekday(q.day), q.day, q.passengers, if q.passengers == 1 { "" } else { "s" });
             v.widget("results.summary", Role::Title, summary, Rect::from_xywh(c.left + 48, top, 900, 30)).font(17);
             let list = Rect { top: top + 44, ..c };
             v.begin_scroll("travel.results", list, d.flights.len() as i32 * 60 + 8, w.scroll_of("travel.results"));
             for (i, f) in d.flights.iter().enumerate() {
                 let y = i as i32 * 60;
-                v.widget(format!("flight.{}", f.id), Role::ListItem, format!("{}  {} – {}", f.airline, f.depart, f.arrive), Rect::from_xywh(c.left + 48, y, 760, 56))
-                    .detail("Nonstop")
-                    .font(15);
+                v.widget(
+                    format!("flight.{}", f.id),
+                    Role::ListItem,
+                    format!("{}  {} – {}", f.airline, f.depart, f.arrive),
+                    Rect::from_xywh(c.left + 48, y, 760, 56),
+                )
+                .detail("Nonstop")
+                .font(15);
                 v.widget(format!("flight.{}.price", f.id), Role::Title, format!("${}", f.cents / 100), Rect::from_xywh(c.left + 830, y + 14, 100, 28)).font(16);
-                v.widget(format!("flight.{}.select", f.id), Role::Button, "Select", Rect::from_xywh(c.left + 950, y + 12, 90, 32)).tone(Tone::Primary).click(format!("select:{}", f.id));
+                v.widget(format!("flight.{}.select", f.id), Role::Button, "Select", Rect::from_xywh(c.left + 950, y + 12, 90, 32))
+                    .tone(Tone::Primary)
+                    .click(format!("select:{}", f.id));
             }
             v.end_scroll();
         }
         Screen::TravelPassenger(id) => {
             let Some(f) = d.flights.iter().find(|f| f.id == *id) else { return };
-            v.widget("book.flight", Role::Title, format!("{} {} – {} · ${}", f.airline, f.depart, f.arrive, f.cents / 100), Rect::from_xywh(c.left + 48, top, 800, 30)).font(17);
+            v.widget(
+                "book.flight",
+                Role::Title,
+                format!("{} {} – {} · ${}", f.airline, f.depart, f.arrive, f.cents / 100),
+                Rect::from_xywh(c.left + 48, top, 800, 30),
+            )
+            .font(17);
             v.widget("pax.name.label", Role::Text, "Passenger full name", Rect::from_xywh(c.left + 48, top + 50, 300, 22)).tone(Tone::Muted).font(13);
             let focused = w.focus.as_deref() == Some("pax.name");
             v.field("pax.name", w.field("pax.name"), "As on your passport", Rect::from_xywh(c.left + 48, top + 74, 420, 38), focused);
