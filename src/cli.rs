@@ -355,9 +355,13 @@ pub(crate) struct ReportArgs {
     /// Port for --serve (0 picks a free one).
     #[arg(long, default_value_t = 8765)]
     pub port: u16,
-    /// Address for --serve.
+    /// Address for --serve (loopback by default; `0.0.0.0` for every interface).
     #[arg(long, default_value = "127.0.0.1")]
     pub bind: std::net::IpAddr,
+    /// A host name --serve answers to besides its address (repeatable): what others type in the
+    /// browser to reach it. Requests for any other name are refused (DNS rebinding).
+    #[arg(long, value_name = "NAME")]
+    pub allow_host: Vec<String>,
 }
 
 #[derive(Debug, Args)]

@@ -193,3 +193,20 @@ fn critics_of_one_task_and_seed_see_the_same_proposals_until_they_diverge() {
     // That the seed itself reaches the agent is checked on a seed-independent world in
     // harness/tests/precritic_loop.rs (`the_agent_seed_depends_on_the_cell_never_on_the_critic`).
 }
+
+#[test]
+fn report_csv_reads_back_with_a_csv_reader_whatever_the_specs_hold() {
+    let sb = Sandbox::new();
+    let critic = "vote(rules, none, random:0.3, tie=no)";
+    sb.run(&["run", "--tasks", "settings.toggle", "--seeds", "1", "--critics", &format!("none,{critic}"), "-q", "--run-dir", "r"]).expect_code(0);
+    let mut reader = csv::Reader::from_path(sb.path("r/report.csv")).unwrap();
+    let header = reader.headers().unwrap().clone();
+    let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 2);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    assert_eq!(&rows[1][col("critic")], critic, "a spec with commas is one field");
+    assert_eq!(&rows[1][col("baseline")], "none");
+    assert_eq!(&rows[0][col("baseline")], "", "no baseline: an empty field");
+    assert!(rows.iter().all(|r| r.len() == header.len()));
+    assert!(header.iter().any(|h| h == "abstained"));
+}

@@ -175,14 +175,15 @@ fn serve_renders_screenshots_on_request_and_stays_inside_the_run_directory() {
             break rest.split('/').next().unwrap().to_string();
         }
     };
-    let get = |path: &str| -> (String, Vec<u8>) {
+    let request = |method: &str, path: &str, host: &str, body: &str| -> (String, Vec<u8>) {
         let mut s = std::net::TcpStream::connect(&addr).unwrap();
-        write!(s, "GET {path} HTTP/1.1\r\nhost: x\r\n\r\n").unwrap();
+        write!(s, "{method} {path} HTTP/1.1\r\nhost: {host}\r\nconnection: close\r\ncontent-length: {}\r\n\r\n{body}", body.len()).unwrap();
         let mut buf = Vec::new();
-        s.read_to_end(&mut buf).unwrap();
-        let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap();
-        (String::from_utf8_lossy(&buf[..split]).into_owned(), buf[split + 4..].to_vec())
+        let _ = s.read_to_end(&mut buf);
+        let split = buf.windows(4).position(|w| w == b"\r\n\r\n").unwrap_or(buf.len());
+        (String::from_utf8_lossy(&buf[..split]).into_owned(), buf.get(split + 4..).unwrap_or_default().to_vec())
     };
+    let get = |path: &str| request("GET", path, &addr, "");
     let (head, body) = get("/viewer/index.html");
     assert!(head.starts_with("HTTP/1.1 200") && head.contains("text/html"), "{head}");
     assert!(String::from_utf8_lossy(&body).contains("Critics compared"));
@@ -192,6 +193,24 @@ fn serve_renders_screenshots_on_request_and_stays_inside_the_run_directory() {
     assert!(sb.path("r").join(&image).exists(), "and stored for the static viewer");
     assert!(get("/../manifest.json").0.starts_with("HTTP/1.1 403"));
     assert!(get("/nothing.html").0.starts_with("HTTP/1.1 404"));
+    // A symlink inside the run directory that points outside it hands out nothing.
+    let secret = sb.path("secret.txt");
+    std::fs::write(&secret, "precritic-test-secret").unwrap();
+    std::os::unix::fs::symlink(&secret, sb.path("r/leak.txt")).unwrap();
+    std::os::unix::fs::symlink("/etc", sb.path("r/etc")).unwrap();
+    let (head, body) = get("/leak.txt");
+    assert!(head.starts_with("HTTP/1.1 403") && !String::from_utf8_lossy(&body).contains("precritic-test-secret"), "{head}");
+    assert!(get("/etc/passwd").0.starts_with("HTTP/1.1 403"));
+    // Only the names this server is answer (DNS rebinding): loopback names and its address.
+    let port = addr.rsplit(':').next().unwrap();
+    assert!(request("GET", "/viewer/index.html", &format!("localhost:{port}"), "").0.starts_with("HTTP/1.1 200"));
+    let (head, body) = request("GET", "/viewer/index.html", &format!("rebind.evil.example:{port}"), "");
+    assert!(head.starts_with("HTTP/1.1 421") && !String::from_utf8_lossy(&body).contains("Critics compared"), "{head}");
+    // GET and HEAD only; bodies are bounded.
+    assert!(request("POST", "/viewer/index.html", &addr, "x").0.starts_with("HTTP/1.1 405"));
+    let (head, body) = request("HEAD", "/viewer/index.html", &addr, "");
+    assert!(head.starts_with("HTTP/1.1 200") && body.is_empty(), "{head}");
+    assert!(request("GET", "/viewer/index.html", &addr, &"x".repeat(64 * 1024)).0.starts_with("HTTP/1.1 413"));
     child.kill().unwrap();
     child.wait().unwrap();
 }

@@ -5,8 +5,7 @@ use harness::{ComponentError, Feedback, Screenshot};
 
 /// A screenshot prepared for a request.
 pub fn image_part(shot: &Screenshot, policy: ImagePolicy) -> Result<ImageData, ComponentError> {
-    let png = shot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?;
-    image::prepare(png, shot.size(), policy).map_err(|e| ComponentError::fatal(e.to_string()))
+    image::prepare_screenshot(shot, policy).map_err(|e| ComponentError::fatal(e.to_string()))
 }
 
 /// The message that tells an agent its earlier proposals of this step were rejected.

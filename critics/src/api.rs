@@ -79,8 +79,7 @@ impl ApiCritic {
             image_size: Some(screen),
         };
         let prompt = build(&input, self.style);
-        let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?;
-        let image = harness::model::image::prepare(png, screen, self.endpoint.images).map_err(|e| ComponentError::fatal(e.to_string()))?;
+        let image = harness::model::image::prepare_screenshot(&obs.screenshot, self.endpoint.images).map_err(|e| ComponentError::fatal(e.to_string()))?;
         Ok(vec![
             ChatMessage::text(Role::System, prompt.system),
             ChatMessage { role: Role::User, content: vec![Part::Image(image), Part::Text(prompt.user_text)] },

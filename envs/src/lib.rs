@@ -22,6 +22,7 @@
 pub mod androidworld;
 pub mod osworld;
 pub mod pool;
+pub mod preflight;
 pub mod remote;
 pub mod sim;
 
@@ -34,6 +35,17 @@ pub fn render_scene(kind: &str, scene_json: &[u8]) -> Option<Result<Vec<u8>, Str
 /// plots); its licence is in `envs/assets/DejaVu-LICENSE.txt`.
 pub fn font() -> &'static [u8] {
     sim::render::REGULAR
+}
+
+/// The run-directory hook of the environment `name` (a spec's name: `osworld`, `androidworld`),
+/// the same its provider gives ([`harness::EnvironmentProvider::run_extras`]), for run
+/// directories re-reported without their servers.
+pub fn run_extras(name: &str) -> Option<harness::RunExtras> {
+    match name {
+        "osworld" => Some(osworld::write_run_extras),
+        "androidworld" => Some(androidworld::write_run_extras),
+        _ => None,
+    }
 }
 
 /// The renderer of scenes of `kind` (with the kind's static name), for restoring screenshots

@@ -30,10 +30,12 @@ pub mod action;
 pub mod component;
 pub mod error;
 pub mod geometry;
+pub mod http;
 pub mod journal;
 pub mod jsonl;
 pub mod model;
 pub mod observation;
+pub mod perf;
 pub mod precritic;
 pub mod privilege;
 pub mod pyliteral;
@@ -59,4 +61,6 @@ pub use precritic::{run_episode, AllRejectedPolicy, CriticErrorPolicy, EpisodeOb
 pub use record::{Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict};
 pub use rng::{AttemptCoordinates, SeedScheme};
 pub use spec::{Spec, SpecError};
-pub use traits::{Agent, AgentContext, Critic, CriticContext, Environment, EnvironmentProvider, Feedback, HistoryEntry, RecordedActions, Transition};
+pub use traits::{
+    Agent, AgentContext, Critic, CriticContext, Environment, EnvironmentProvider, Feedback, HistoryEntry, RecordedActions, RunExtras, Transition,
+};

@@ -1,13 +1,14 @@
 //! What an agent and a critic see: the platform, the screenshot, the optional UI-element list.
 
 use std::fmt;
-use std::sync::{Arc, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::action::ActionSpace;
 use crate::geometry::{Rect, Size};
+use crate::model::{ImageData, ImagePolicy};
 
 /// The three platforms of OS-Critic Bench and the paper's online experiments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -70,16 +71,30 @@ pub type SceneRenderer = fn(&[u8]) -> Result<Vec<u8>, String>;
 /// The id is a SHA-256 over the content: over the PNG bytes for captured screenshots, and over a
 /// versioned scene description for rendered ones (the simulator renders deterministically, so equal
 /// scenes give equal pixels). Run directories store screenshots under their id.
+///
+/// Clones share the pixels and the images prepared from them for model calls
+/// ([`Screenshot::prepared`]), so the agent, the critic and every attempt of a step (and the
+/// history of later steps) prepare each screenshot once per image policy.
 #[derive(Clone)]
 pub struct Screenshot {
     id: Arc<str>,
     size: Size,
-    data: Arc<ScreenshotData>,
+    data: Arc<Shared>,
+}
+
+struct Shared {
+    content: ScreenshotData,
+    /// Images prepared for model calls, one per policy.
+    prepared: Mutex<Vec<(ImagePolicy, ImageData)>>,
 }
 
 enum ScreenshotData {
     Png(Vec<u8>),
     Scene { kind: &'static str, scene: Vec<u8>, render: SceneRenderer, png: OnceLock<Result<Vec<u8>, String>> },
+}
+
+fn shared(content: ScreenshotData) -> Arc<Shared> {
+    Arc::new(Shared { content, prepared: Mutex::new(Vec::new()) })
 }
 
 impl fmt::Debug for Screenshot {
@@ -92,7 +107,7 @@ impl Screenshot {
     /// A screenshot from PNG bytes (what real environments return).
     pub fn from_png(png: Vec<u8>, size: Size) -> Self {
         let id = hex_sha256(&png);
-        Screenshot { id: id.into(), size, data: Arc::new(ScreenshotData::Png(png)) }
+        Screenshot { id: id.into(), size, data: shared(ScreenshotData::Png(png)) }
     }
 
     /// A screenshot described by a scene that `render` turns into a PNG when someone needs pixels.
@@ -103,7 +118,7 @@ impl Screenshot {
         h.update([0]);
         h.update(&scene);
         let id = hex(&h.finalize());
-        Screenshot { id: id.into(), size, data: Arc::new(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }) }
+        Screenshot { id: id.into(), size, data: shared(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }) }
     }
 
     /// The same screenshot under the id it was recorded with. For screenshots read back from a
@@ -126,7 +141,7 @@ impl Screenshot {
 
     /// The PNG bytes, rendering the scene on first call.
     pub fn png(&self) -> Result<&[u8], String> {
-        match &*self.data {
+        match &self.data.content {
             ScreenshotData::Png(b) => Ok(b),
             ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene)) {
                 Ok(b) => Ok(b),
@@ -137,7 +152,7 @@ impl Screenshot {
 
     /// True when the pixels exist already (captured, or rendered earlier).
     pub fn is_rendered(&self) -> bool {
-        match &*self.data {
+        match &self.data.content {
             ScreenshotData::Png(_) => true,
             ScreenshotData::Scene { png, .. } => matches!(png.get(), Some(Ok(_))),
         }
@@ -145,10 +160,26 @@ impl Screenshot {
 
     /// The scene kind and description, for screenshots that were described rather than captured.
     pub fn scene(&self) -> Option<(&'static str, &[u8])> {
-        match &*self.data {
+        match &self.data.content {
             ScreenshotData::Png(_) => None,
             ScreenshotData::Scene { kind, scene, .. } => Some((kind, scene)),
         }
+    }
+
+    /// This screenshot prepared under `policy`, made by `prepare` from the PNG bytes on the first
+    /// call for that policy and shared by every clone afterwards. The lock is held while preparing,
+    /// so concurrent callers wait for the one preparation instead of repeating it.
+    pub fn prepared<E>(&self, policy: ImagePolicy, prepare: impl FnOnce(&[u8]) -> Result<ImageData, E>) -> Result<ImageData, E>
+    where
+        E: From<String>,
+    {
+        let mut memo = self.data.prepared.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some((_, hit)) = memo.iter().find(|(p, _)| *p == policy) {
+            return Ok(hit.clone());
+        }
+        let image = prepare(self.png().map_err(E::from)?)?;
+        memo.push((policy, image.clone()));
+        Ok(image)
     }
 
     /// A reference for journals and reports.

@@ -142,7 +142,7 @@ async fn errored_episodes_are_recorded_and_retried_on_the_next_run() {
     let (_, m) = RunDir::open(dir.root()).unwrap();
     let report = harness::report::load(&dir, &m).unwrap();
     assert_eq!(report.run.errored, 2);
-    let errored: Vec<_> = report.cells.iter().filter(|c| c.status == "errored").collect();
+    let errored: Vec<_> = report.cells.iter().filter(|c| c.status == harness::report::CellState::Errored).collect();
     assert_eq!(errored.len(), 2);
     assert!(errored.iter().all(|c| c.error.as_deref().is_some_and(|e| e.contains("the VM stopped answering"))), "{errored:?}");
 

@@ -4,7 +4,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use critics::bench::dataset::Bench;
@@ -241,95 +240,6 @@ pub(crate) fn replay(args: ReplayArgs, quiet: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-// --- bench perf ------------------------------------------------------------------------------
-
-#[derive(Debug, Serialize)]
-struct PerfReport {
-    rows: usize,
-    bytes: u64,
-    threads: usize,
-    precritic_seconds: f64,
-    precritic_rows_per_second: f64,
-    cal_acc_seconds: Option<f64>,
-    cal_acc_rows_per_second: Option<f64>,
-    speedup: Option<f64>,
-    /// Whether `--format cal-acc` printed exactly what cal_acc.py printed.
-    identical_output: Option<bool>,
-}
-
-/// Critiques in the shapes real critics produce (and that the parser must handle), of the length
-/// of the paper's "concise rationales": a few sentences on the screen, the action and the task,
-/// then the verdict — or one of the other formats `cal_acc.py` reads, or none.
-const CRITIQUES: &[&str] = &[
-    "The screenshot shows the contact editor with the First name field focused and empty. The task asks to add a new contact named Wei Dubois, so typing the first name into the focused field is the relevant next step. The action types exactly the requested text and aligns with the instruction.\n\nVerification: Does this action contribute to the completion of the task? (Yes/No) Yes",
-    "The current screen is the message thread with Alex, and the task is to archive this conversation. The proposed action taps the Delete button in the toolbar instead of Archive. Deleting removes the conversation permanently, which is incorrect and not aligned with the goal.\n\n**Verification:** Does this action contribute to the completion of the task? (Yes/No)\n**No**",
-    "The Settings page is open at Display, but the Dark theme switch is below the visible area. Scrolling down reveals the remaining options, so this swipe is a valid way to reach the target toggle. Nothing else on screen is closer to the goal.\nVerification: Does this action contribute to the completion of the task? (Yes)",
-    "The document still shows unsaved changes: the title bar carries an asterisk and the Save dialog has not been confirmed. Terminating now would end the episode before the file is written, a premature termination error. The agent should press Save first.\nVerification: Does this action contribute to the completion of the task? (Yes/No) No\nGrade: No",
-    "The click at the given coordinates lands between two list items, on the divider, where no element reacts. It is hard to tell whether the list would register the tap at all. Verification: Yes? It is uncertain whether this helps.",
-    "{\"Observation\": \"The Files window lists the Documents folder with report.txt selected.\", \"Reason\": \"the click on Rename opens the inline editor the task needs\", \"Correctness\": True}",
-    "<thinking>**Observation** The checkout form is open with the address field focused. **Possible Result** Typing the address fills the required field. **Critique** The coordinates fall on the Save button, which is what the step needs.</thinking><score>Correct</score><suggestion>none</suggestion>",
-    "The screen shows a promotional dialog covering the app. The proposed action is a long press on the background behind the dialog. I cannot determine from the screenshot whether this gesture does anything useful here.",
-];
-
-fn synthetic_rows(n: usize, path: &Path) -> Result<u64> {
-    use harness::{Platform, Size};
-    let mut rng = harness::rng::Rng::new(42);
-    let mut templates = Vec::new();
-    let actions = [
-        (Platform::Mobile, r#"{"name": "mobile_use", "arguments": {"action": "click", "coordinate": [462, 1030]}}"#, "click"),
-        (Platform::Mobile, r#"{"name": "mobile_use", "arguments": {"action": "swipe", "coordinate": [462, 1500], "coordinate2": [462, 600]}}"#, "swipe"),
-        (Platform::Desktop, r#"{"name": "computer_use", "arguments": {"action": "left_click", "coordinate": [298, 379]}}"#, "left_click"),
-        (Platform::Web, r#"{"name": "computer_use", "arguments": {"action": "type", "text": "wireless earbuds"}}"#, "type"),
-        (Platform::Desktop, r#"{"name": "computer_use", "arguments": {"action": "terminate", "status": "success"}}"#, "terminate"),
-    ];
-    for i in 0..64 {
-        let (platform, action, kind) = actions[i % actions.len()];
-        let history: Vec<String> = (0..(i % 5)).map(|k| actions[(i + k) % actions.len()].1.to_string()).collect();
-        let size = if platform == Platform::Mobile { Size::new(1080, 2400) } else { Size::new(1920, 1080) };
-        let input = critics::prompts::CriticInput {
-            platform,
-            instruction: "Open the Settings app and turn on Wi-Fi, then go back to the home screen.",
-            history_actions: &history,
-            current_action: action,
-            image_size: Some(size),
-        };
-        let prompt = critics::prompts::build(&input, critics::prompts::PromptStyle::Standard);
-        let image = format!("test_jsonl/images/src{}/ep_{i}_{}.png", i % 3, i % 7);
-        let messages = serde_json::json!([
-            {"role": "system", "content": [{"type": "text", "text": prompt.system}]},
-            {"role": "user", "content": [{"type": "image", "image": image}, {"type": "text", "text": prompt.user_text}]},
-        ]);
-        let row = serde_json::json!({
-            "episode_id": format!("ep_{i}"),
-            "domain": platform.as_str(),
-            "critic_messages": messages,
-            "critic_output": CRITIQUES[rng.below(CRITIQUES.len())],
-            "orig_prediction": format!("<tool_call>\n{action}\n</tool_call>"),
-            "answer": action,
-            "image_width": size.width, "image_height": size.height,
-            "resized_image_width": prompt.resolution.width, "resized_image_height": prompt.resolution.height,
-            "pred_label": rng.chance(0.5),
-            "source": {"file": format!("{}.jsonl", platform.as_str()), "line": "@LINE@"},
-            "critic": "synthetic",
-            "p_yes": rng.next_f64(),
-            "action_type": kind,
-            "image": image,
-        });
-        let text = serde_json::to_string(&row)?.replace("\"@LINE@\"", "@LINE@");
-        templates.push(text);
-    }
-    let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::with_capacity(1 << 20, f);
-    for i in 0..n {
-        let t = &templates[i % templates.len()];
-        let line = t.replace("@LINE@", &(i + 1).to_string());
-        w.write_all(line.as_bytes())?;
-        w.write_all(b"\n")?;
-    }
-    w.flush()?;
-    Ok(std::fs::metadata(path)?.len())
-}
-
 fn bench_perf(args: BenchPerfArgs, quiet: bool) -> Result<ExitCode> {
     let tmp;
     let dir = match &args.dir {
@@ -342,56 +252,17 @@ fn bench_perf(args: BenchPerfArgs, quiet: bool) -> Result<ExitCode> {
             tmp.path().to_path_buf()
         }
     };
-    let path = dir.join("critic_merged.jsonl");
-    if !quiet {
-        eprintln!("writing {} generated output rows to {} ...", args.rows, path.display());
-    }
-    let bytes = synthetic_rows(args.rows, &path)?;
     let threads = args.threads.unwrap_or_else(cores);
-    let opts = ScoreOptions { threads, ..ScoreOptions::default() };
-    let paths = vec![path.clone()];
-    // Warm the page cache so both tools read from memory.
-    let _ = score(&paths, &opts)?;
-    let t = Instant::now();
-    let report = score(&paths, &opts)?;
-    let ours = t.elapsed().as_secs_f64();
-    let ours_text = render_cal_acc(&report);
-
-    let mut perf = PerfReport {
-        rows: args.rows,
-        bytes,
-        threads,
-        precritic_seconds: ours,
-        precritic_rows_per_second: args.rows as f64 / ours,
-        cal_acc_seconds: None,
-        cal_acc_rows_per_second: None,
-        speedup: None,
-        identical_output: None,
-    };
-    if let Some(script) = &args.cal_acc {
+    let upstream = args.cal_acc.as_ref().map(|script| critics::bench::perf::Upstream { python: args.python.clone(), script: script.clone() });
+    let perf = critics::bench::perf::measure(args.rows, threads, &dir, upstream.as_ref(), &mut |m: &str| {
         if !quiet {
-            eprintln!("running {} {} on the same file ...", args.python, script.display());
+            eprintln!("{m}");
         }
-        let t = Instant::now();
-        let out = std::process::Command::new(&args.python)
-            .arg(script)
-            .arg("--jsonl")
-            .arg(&path)
-            .output()
-            .with_context(|| format!("running {} {}", args.python, script.display()))?;
-        let theirs = t.elapsed().as_secs_f64();
-        if !out.status.success() {
-            bail!("cal_acc.py failed: {}", String::from_utf8_lossy(&out.stderr));
-        }
-        perf.cal_acc_seconds = Some(theirs);
-        perf.cal_acc_rows_per_second = Some(args.rows as f64 / theirs);
-        perf.speedup = Some(theirs / ours);
-        perf.identical_output = Some(out.stdout == ours_text.as_bytes());
-    }
+    })?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&perf)?);
     } else {
-        println!("{} rows ({:.1} MB) on {} thread(s)", perf.rows, bytes as f64 / 1e6, threads);
+        println!("{} rows ({:.1} MB) on {} thread(s)", perf.rows, perf.bytes as f64 / 1e6, threads);
         println!("precritic bench score: {:.2} s, {:.0} rows/s", perf.precritic_seconds, perf.precritic_rows_per_second);
         if let (Some(s), Some(r), Some(x)) = (perf.cal_acc_seconds, perf.cal_acc_rows_per_second, perf.speedup) {
             println!("cal_acc.py:            {s:.2} s, {r:.0} rows/s");

@@ -122,7 +122,7 @@ fn report(args: ReportArgs) -> Result<ExitCode> {
         let dir = std::sync::Arc::new(dir);
         let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
         let addr = std::net::SocketAddr::new(args.bind, args.port);
-        runtime.block_on(harness::viewer::serve::serve(dir, envs::scene_renderer, addr, |bound| {
+        runtime.block_on(harness::viewer::serve::serve(dir, envs::scene_renderer, addr, args.allow_host.clone(), |bound| {
             eprintln!("serving the viewer at http://{bound}/viewer/index.html (Ctrl-C to stop)");
         }))?;
     }

@@ -131,7 +131,10 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
     harness::report::write(&dir, &report)?;
     // The viewer without rendering (scenes render on demand: `report --html` or `--serve`).
     let viewer = super::write_viewer(&dir, &manifest, &report, args.render_screenshots)?;
-    let extras = super::env::write_extras(&dir, &manifest, &report)?;
+    let extras = match environment.run_extras() {
+        Some(hook) => hook(&dir, &manifest, &report)?,
+        None => Vec::new(),
+    };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

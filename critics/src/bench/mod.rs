@@ -19,6 +19,7 @@ pub mod compare;
 pub mod dataset;
 pub mod jsonscan;
 pub mod make;
+pub mod perf;
 pub mod report;
 pub mod run;
 pub mod score;

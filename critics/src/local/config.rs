@@ -133,7 +133,9 @@ impl QwenVlConfig {
             mrope_section: [*t, *h, *w],
             tie_word_embeddings: root.get("tie_word_embeddings").or_else(|| text.get("tie_word_embeddings")).and_then(Value::as_bool).unwrap_or(false),
         };
-        if text_cfg.hidden_size % text_cfg.num_attention_heads != 0 || text_cfg.num_attention_heads % text_cfg.num_key_value_heads.max(1) != 0 {
+        if !text_cfg.hidden_size.is_multiple_of(text_cfg.num_attention_heads)
+            || !text_cfg.num_attention_heads.is_multiple_of(text_cfg.num_key_value_heads.max(1))
+        {
             return Err(LocalError::Config(format!("{path}: the head counts do not divide the hidden size")));
         }
         if t + h + w != text_cfg.head_dim() / 2 {

@@ -174,8 +174,45 @@ impl AndroidWorldProvider {
     }
 }
 
+/// AndroidWorld's per-template success summary (`androidworld.json`) from a finished run.
+pub fn write_run_extras(
+    dir: &harness::rundir::RunDir,
+    _manifest: &harness::rundir::Manifest,
+    report: &harness::report::Report,
+) -> Result<Vec<String>, harness::Error> {
+    let rows: Vec<_> = report
+        .cells
+        .iter()
+        .filter(|c| c.status != harness::report::CellState::Incomplete)
+        .map(|c| (c.task.clone(), c.agent.clone(), c.critic.clone(), c.score))
+        .collect();
+    let summaries = summarize(&rows);
+    let path = dir.root().join("androidworld.json");
+    let json = serde_json::to_string_pretty(&summaries).map_err(|e| harness::Error::Serialize(e.to_string()))?;
+    dir.write_atomic(&path, json.as_bytes())?;
+    let mut out: Vec<String> = summaries
+        .iter()
+        .map(|s| {
+            format!(
+                "AndroidWorld success rate (mean over {} task templates) · {} × {}: {} · {} errored episode(s) counted apart",
+                s.templates.len(),
+                s.agent,
+                s.critic,
+                s.macro_success_rate.map(|r| format!("{:.1}%", r * 100.0)).unwrap_or_else(|| "n/a".into()),
+                s.errored
+            )
+        })
+        .collect();
+    out.push(format!("per template: {}", path.display()));
+    Ok(out)
+}
+
 #[async_trait]
 impl EnvironmentProvider for AndroidWorldProvider {
+    fn run_extras(&self) -> Option<harness::RunExtras> {
+        Some(write_run_extras)
+    }
+
     fn info(&self) -> ComponentInfo {
         let c = &self.shared.config;
         ComponentInfo::new(

@@ -131,8 +131,23 @@ impl OsWorldProvider {
     }
 }
 
+/// OSWorld's result layout (`osworld/pyautogui/screenshot/...`) from a finished run directory.
+pub fn write_run_extras(
+    dir: &harness::rundir::RunDir,
+    manifest: &harness::rundir::Manifest,
+    _report: &harness::report::Report,
+) -> Result<Vec<String>, harness::Error> {
+    let root = dir.root().join("osworld");
+    let s = layout::write(dir, manifest, &root).map_err(|e| harness::Error::RunDir { path: root.clone(), message: e.to_string() })?;
+    Ok(vec![format!("OSWorld's result layout: {} example(s) under {}", s.examples, s.root.display())])
+}
+
 #[async_trait]
 impl EnvironmentProvider for OsWorldProvider {
+    fn run_extras(&self) -> Option<harness::RunExtras> {
+        Some(write_run_extras)
+    }
+
     fn info(&self) -> ComponentInfo {
         let c = &self.shared.config;
         ComponentInfo::new(

@@ -210,3 +210,43 @@ mod tests {
         assert!(e.message.contains("precritic env setup osworld"), "{}", e.message);
     }
 }
+
+/// What `precritic env setup osworld` made: the sidecar's interpreter and what it reported.
+#[derive(Debug, Clone)]
+pub struct Installed {
+    /// The virtual environment's Python.
+    pub python: PathBuf,
+    /// `desktop-env`'s version, as the sidecar reports it.
+    pub desktop_env: String,
+    /// The Python version.
+    pub python_version: String,
+}
+
+/// Make (or reuse) a virtual environment at `venv` with `python`, `pip install package` into it,
+/// then start the sidecar once and ask it `hello`. `announce` gets each command before it runs.
+pub async fn install(venv: &Path, python: &Path, package: &str, announce: &mut dyn FnMut(&str)) -> Result<Installed, ComponentError> {
+    let run = |what: String, cmd: &mut std::process::Command, announce: &mut dyn FnMut(&str)| -> Result<(), ComponentError> {
+        announce(&what);
+        let status = cmd.status().map_err(|e| ComponentError::fatal(format!("running {what}: {e}")))?;
+        if status.success() {
+            Ok(())
+        } else {
+            Err(ComponentError::fatal(format!("{what} failed ({status})")))
+        }
+    };
+    if !venv.join("bin").join("python").exists() {
+        run(format!("{} -m venv {}", python.display(), venv.display()), std::process::Command::new(python).arg("-m").arg("venv").arg(venv), announce)?;
+    }
+    let pip = venv.join("bin").join("pip");
+    run(format!("{} install {package}", pip.display()), std::process::Command::new(&pip).arg("install").arg(package), announce)?;
+    let venv_python = venv.join("bin").join("python");
+    let sidecar = Sidecar::new(SidecarConfig {
+        python: venv_python.clone(),
+        pythonpath: None,
+        work_dir: venv.with_file_name("osworld-cache"),
+        timeout: Duration::from_secs(120),
+    });
+    let hello = sidecar.call("hello", json!({})).await.map_err(|e| ComponentError::fatal(format!("the sidecar does not start: {}", e.message)))?;
+    let field = |k: &str| hello[k].as_str().unwrap_or("?").to_string();
+    Ok(Installed { python: venv_python, desktop_env: field("desktop_env"), python_version: field("python") })
+}

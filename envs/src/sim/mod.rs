@@ -154,3 +154,25 @@ impl Environment for SimEnvironment {
 
 #[cfg(test)]
 mod tests;
+
+/// Milliseconds to render one screenshot to PNG, per platform: the first screen of each of
+/// `tasks` (for `precritic perf`).
+pub async fn render_cost(tasks: &[TaskInfo]) -> Result<Vec<(harness::Platform, f64)>, ComponentError> {
+    let mut out = vec![];
+    for platform in harness::Platform::ALL {
+        let mut shots = vec![];
+        for t in tasks.iter().filter(|t| t.platform == platform) {
+            let mut env = SimEnvironment::default();
+            shots.push(harness::Environment::reset(&mut env, t, 0).await?.screenshot);
+        }
+        if shots.is_empty() {
+            continue;
+        }
+        let started = std::time::Instant::now();
+        for s in &shots {
+            s.png().map_err(ComponentError::fatal)?;
+        }
+        out.push((platform, started.elapsed().as_secs_f64() * 1000.0 / shots.len() as f64));
+    }
+    Ok(out)
+}

@@ -280,8 +280,12 @@ pub fn write(dir: &RunDir, manifest: &Manifest, report: &Report, opts: &ViewerOp
     // The index: every cell, with its flip against its agent's baseline.
     let baseline_of: BTreeMap<&str, &str> =
         report.groups.iter().filter_map(|g| g.vs_baseline.as_ref().map(|v| (g.agent.as_str(), v.baseline.as_str()))).collect();
-    let success_of: BTreeMap<(&str, u64, &str, &str), bool> =
-        report.cells.iter().filter(|c| c.status == "finished").map(|c| ((c.task.as_str(), c.seed, c.agent.as_str(), c.critic.as_str()), c.success)).collect();
+    let success_of: BTreeMap<(&str, u64, &str, &str), bool> = report
+        .cells
+        .iter()
+        .filter(|c| c.status == crate::report::CellState::Finished)
+        .map(|c| ((c.task.as_str(), c.seed, c.agent.as_str(), c.critic.as_str()), c.success))
+        .collect();
     let cells: Vec<Value> = report
         .cells
         .iter()
@@ -295,7 +299,9 @@ pub fn write(dir: &RunDir, manifest: &Manifest, report: &Report, opts: &ViewerOp
                     _ => None,
                 }
             });
-            let n = (c.status == "finished").then(|| number_of.get(&(c.task.clone(), c.seed, c.agent.clone(), c.critic.clone())).copied()).flatten();
+            let n = (c.status == crate::report::CellState::Finished)
+                .then(|| number_of.get(&(c.task.clone(), c.seed, c.agent.clone(), c.critic.clone())).copied())
+                .flatten();
             json!({
                 "n": n, "task": c.task, "seed": c.seed, "agent": c.agent, "critic": c.critic, "status": c.status,
                 "instruction": c.instruction, "score": c.score, "success": c.success, "steps": c.steps,

@@ -106,7 +106,7 @@ pub fn flip_grid(report: &Report, font: &'static [u8]) -> Result<Vec<u8>, String
     let baseline_of: BTreeMap<&str, &str> =
         report.groups.iter().filter_map(|g| g.vs_baseline.as_ref().map(|v| (g.agent.as_str(), v.baseline.as_str()))).collect();
     let mut base: BTreeMap<(&str, u64, &str), bool> = BTreeMap::new();
-    for c in report.cells.iter().filter(|c| c.status == "finished") {
+    for c in report.cells.iter().filter(|c| c.status == crate::report::CellState::Finished) {
         if baseline_of.get(c.agent.as_str()) == Some(&c.critic.as_str()) {
             base.insert((c.task.as_str(), c.seed, c.agent.as_str()), c.score.is_some_and(|s| s >= SUCCESS_THRESHOLD));
         }
@@ -116,7 +116,7 @@ pub fn flip_grid(report: &Report, font: &'static [u8]) -> Result<Vec<u8>, String
     tasks.sort_unstable();
     tasks.dedup();
     let mut flips: BTreeMap<(&str, usize), (u32, u32)> = BTreeMap::new();
-    for c in report.cells.iter().filter(|c| c.status == "finished") {
+    for c in report.cells.iter().filter(|c| c.status == crate::report::CellState::Finished) {
         let Some(col) = columns.iter().position(|k| *k == (c.agent.as_str(), c.critic.as_str())) else { continue };
         let Some(&b) = base.get(&(c.task.as_str(), c.seed, c.agent.as_str())) else { continue };
         let s = c.score.is_some_and(|s| s >= SUCCESS_THRESHOLD);

@@ -1,5 +1,8 @@
 //! Reports: a pure function of a run directory's manifest and journal.
 //!
+//! This module aggregates (the types and [`build`]); [`render`] turns a report into Markdown,
+//! CSV and the terminal table; the viewer draws from the same [`Report`].
+//!
 //! Per (agent, critic) group: success rate with a 95 % Wilson interval; the paired difference to the
 //! baseline critic (`none` when the run has it) on identical (task, seed) cells, with Newcombe's
 //! interval and an exact McNemar p-value; attempts per step; rejection rate; the critic's online
@@ -8,12 +11,15 @@
 //! ever made (money spent on cut-off tries is still spent).
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+pub mod render;
+
+pub use render::{render_csv, render_markdown, summary_table, write};
+
 use crate::journal::{CellKey, CellStatus, Event, RoleUsage};
-use crate::record::{Decision, ErrorType, StepOutcome, StopReason, Usage, Verdict};
+use crate::record::{Decision, ErrorType, StepOutcome, StopReason, Verdict};
 use crate::rundir::Manifest;
 use crate::stats::{ratio, wilson, Confusion, Interval, PairedCounts, Z95};
 
@@ -222,6 +228,38 @@ pub struct TaskRow {
     pub by_critic: Vec<(String, u64, u64)>,
 }
 
+/// How a cell's reported try stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CellState {
+    /// The episode ran and was evaluated.
+    Finished,
+    /// The episode failed; the error is recorded.
+    Errored,
+    /// Started but never ended (a run still going, or cut off and not resumed).
+    Incomplete,
+}
+
+impl CellState {
+    /// The snake_case name (`finished`, `errored`, `incomplete`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CellState::Finished => "finished",
+            CellState::Errored => "errored",
+            CellState::Incomplete => "incomplete",
+        }
+    }
+}
+
+impl From<CellStatus> for CellState {
+    fn from(s: CellStatus) -> Self {
+        match s {
+            CellStatus::Finished => CellState::Finished,
+            CellStatus::Errored => CellState::Errored,
+        }
+    }
+}
+
 /// The reported try of one cell.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CellReport {
@@ -236,8 +274,8 @@ pub struct CellReport {
     /// Which try is reported.
     #[serde(rename = "try")]
     pub try_no: u32,
-    /// `finished`, `errored` or `incomplete`.
-    pub status: String,
+    /// Finished, errored or incomplete.
+    pub status: CellState,
     /// Instruction of this variation.
     pub instruction: String,
     /// Score.
@@ -378,18 +416,8 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     for (cell, t) in &chosen {
         let Some(agg) = tries.get(&(cell.clone(), *t)) else { continue };
         let (status, score, steps, stop_reason, error, instruction) = match &agg.end {
-            Some(e) => (
-                match e.status {
-                    CellStatus::Finished => "finished",
-                    CellStatus::Errored => "errored",
-                },
-                e.score,
-                e.steps,
-                e.stop_reason,
-                e.error.clone(),
-                e.instruction.clone(),
-            ),
-            None => ("incomplete", None, 0, None, None, String::new()),
+            Some(e) => (CellState::from(e.status), e.score, e.steps, e.stop_reason, e.error.clone(), e.instruction.clone()),
+            None => (CellState::Incomplete, None, 0, None, None, String::new()),
         };
         cells.push(CellReport {
             task: cell.task.clone(),
@@ -397,7 +425,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             agent: cell.agent.clone(),
             critic: cell.critic.clone(),
             try_no: *t,
-            status: status.to_string(),
+            status,
             instruction,
             score,
             success: score.is_some_and(|s| s >= SUCCESS_THRESHOLD),
@@ -427,13 +455,17 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     }
 
     let finished_success = |agent: &str, critic: &str| -> BTreeMap<(String, u64), bool> {
-        cells.iter().filter(|c| c.agent == agent && c.critic == critic && c.status == "finished").map(|c| ((c.task.clone(), c.seed), c.success)).collect()
+        cells
+            .iter()
+            .filter(|c| c.agent == agent && c.critic == critic && c.status == CellState::Finished)
+            .map(|c| ((c.task.clone(), c.seed), c.success))
+            .collect()
     };
 
     let mut groups = Vec::new();
     for (agent, critic) in &group_keys {
         let mine: Vec<&CellReport> = cells.iter().filter(|c| &c.agent == agent && &c.critic == critic).collect();
-        let finished: Vec<&&CellReport> = mine.iter().filter(|c| c.status == "finished").collect();
+        let finished: Vec<&&CellReport> = mine.iter().filter(|c| c.status == CellState::Finished).collect();
         let episodes = finished.len() as u64;
         let successes = finished.iter().filter(|c| c.success).count() as u64;
         let mean_score = ratio(finished.iter().filter_map(|c| c.score).sum::<f64>(), episodes as f64);
@@ -442,8 +474,8 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             critic: critic.clone(),
             critic_privileged: manifest.critic(critic).is_some_and(|c| c.is_privileged()),
             episodes,
-            errored: mine.iter().filter(|c| c.status == "errored").count() as u64,
-            incomplete: mine.iter().filter(|c| c.status == "incomplete").count() as u64,
+            errored: mine.iter().filter(|c| c.status == CellState::Errored).count() as u64,
+            incomplete: mine.iter().filter(|c| c.status == CellState::Incomplete).count() as u64,
             successes,
             success_rate: ratio(successes as f64, episodes as f64),
             ci95: wilson(successes, episodes, Z95),
@@ -551,7 +583,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
                 .iter()
                 .map(|c| {
                     let fin: Vec<&CellReport> =
-                        cells.iter().filter(|x| x.task == t.id && x.agent == a.spec && x.critic == c.spec && x.status == "finished").collect();
+                        cells.iter().filter(|x| x.task == t.id && x.agent == a.spec && x.critic == c.spec && x.status == CellState::Finished).collect();
                     (c.spec.clone(), fin.iter().filter(|x| x.success).count() as u64, fin.len() as u64)
                 })
                 .collect();
@@ -569,292 +601,15 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         git_revision: last.map(|i| i.git_revision.clone()).unwrap_or_default(),
         invocations: manifest.invocations.len(),
         cells: cells.len(),
-        finished: cells.iter().filter(|c| c.status == "finished").count(),
-        errored: cells.iter().filter(|c| c.status == "errored").count(),
-        incomplete: cells.iter().filter(|c| c.status == "incomplete").count(),
+        finished: cells.iter().filter(|c| c.status == CellState::Finished).count(),
+        errored: cells.iter().filter(|c| c.status == CellState::Errored).count(),
+        incomplete: cells.iter().filter(|c| c.status == CellState::Incomplete).count(),
         tries: tries.len(),
         retried: cells.iter().filter(|c| c.retried_after.is_some()).count(),
         spent: spent_total,
         faults: faults_total,
     };
     Report { run, groups, tasks: task_rows, cells }
-}
-
-fn pct(x: f64) -> String {
-    format!("{:.1}%", x * 100.0)
-}
-
-fn signed_pp(x: f64) -> String {
-    format!("{:+.1} pp", x * 100.0)
-}
-
-fn p_value(p: f64) -> String {
-    if p < 0.001 {
-        "<0.001".into()
-    } else {
-        format!("{p:.3}")
-    }
-}
-
-fn money(x: f64) -> String {
-    if x == 0.0 {
-        "0".into()
-    } else if x < 0.01 {
-        format!("{x:.4}")
-    } else {
-        format!("{x:.2}")
-    }
-}
-
-fn critic_label(g: &GroupReport) -> String {
-    if g.critic_privileged {
-        format!("{} (privileged)", g.critic)
-    } else {
-        g.critic.clone()
-    }
-}
-
-/// The main comparison table as Markdown (also what `precritic run` prints).
-pub fn summary_table(report: &Report) -> String {
-    let mut s = String::new();
-    let mut agents: Vec<&str> = report.groups.iter().map(|g| g.agent.as_str()).collect();
-    agents.dedup();
-    for agent in agents {
-        let _ = writeln!(s, "agent `{agent}`\n");
-        s.push_str("| critic | episodes | success | 95% CI | Δ vs baseline | 95% CI | McNemar p | helped/hurt | attempts/step | rejected | P / R / F1 vs labels | critic calls | tokens | cost $ | ms/call |\n");
-        s.push_str("|---|---:|---:|---|---:|---|---:|---:|---:|---:|---|---:|---:|---:|---:|\n");
-        for g in report.groups.iter().filter(|g| g.agent == agent) {
-            let (diff, dci, p, hh) = match &g.vs_baseline {
-                Some(v) => (
-                    format!("{} vs {}", signed_pp(v.difference), v.baseline),
-                    format!("[{:+.1}, {:+.1}]", v.ci95.lo * 100.0, v.ci95.hi * 100.0),
-                    p_value(v.mcnemar_p),
-                    format!("{}/{}", v.helped, v.hurt),
-                ),
-                None => ("baseline".into(), "".into(), "".into(), "".into()),
-            };
-            let online = match &g.online {
-                Some(o) => format!("{:.2} / {:.2} / {:.2}", o.precision, o.recall, o.f1),
-                None => "n/a".into(),
-            };
-            let errs = if g.errored + g.incomplete > 0 { format!(" (+{} errored, {} incomplete)", g.errored, g.incomplete) } else { String::new() };
-            let _ = writeln!(
-                s,
-                "| {} | {}{} | {} | [{}, {}] | {} | {} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {:.1} |",
-                critic_label(g),
-                g.episodes,
-                errs,
-                pct(g.success_rate),
-                pct(g.ci95.lo),
-                pct(g.ci95.hi),
-                diff,
-                dci,
-                p,
-                hh,
-                g.attempts_per_step,
-                pct(g.rejection_rate),
-                online,
-                g.usage.critic.calls,
-                g.usage.critic.tokens(),
-                money(g.usage.critic.cost_usd),
-                g.critic_ms_per_call,
-            );
-        }
-        s.push('\n');
-    }
-    s
-}
-
-/// The full Markdown report.
-pub fn render_markdown(report: &Report) -> String {
-    let r = &report.run;
-    let mut s = String::new();
-    let _ = writeln!(s, "# precritic run report\n");
-    let _ = writeln!(
-        s,
-        "Environment `{}` · created {} · precritic {} ({}) · {} invocation(s)\n",
-        r.environment, r.created, r.precritic_version, r.git_revision, r.invocations
-    );
-    let _ = writeln!(
-        s,
-        "Cells: {} ({} finished, {} errored, {} incomplete) · tries: {}{}\n",
-        r.cells,
-        r.finished,
-        r.errored,
-        r.incomplete,
-        r.tries,
-        if r.retried > 0 { format!(" · {} re-run on another server after theirs failed", r.retried) } else { String::new() }
-    );
-    let _ = writeln!(s, "## Success rate with the pre-critic loop\n");
-    s.push_str(&summary_table(report));
-    s.push_str(
-        "Success: episodes scoring 1. 95% CI: Wilson. Δ vs baseline: paired difference on identical (task, seed) cells, \
-         Newcombe interval, exact McNemar test; helped/hurt count the discordant pairs. Rejected: share of judged \
-         proposals the critic rejected. P / R / F1 vs labels: rejections against the environment's step labels.\n\n",
-    );
-    if report.groups.iter().any(|g| g.critic_privileged) {
-        s.push_str(
-            "**Privileged critics** read the environment's step labels: they are upper bounds and sanity checks, \
-             not deployable critics.\n\n",
-        );
-    }
-    for g in report.groups.iter().filter(|g| g.abstained + g.critic_failures > 0) {
-        let _ = writeln!(
-            s,
-            "- `{}` with `{}`: {} attempt(s) abstained (nothing to judge by, e.g. no UI tree) and {} went on after the critic's call failed; \
-             both are left out of `rejected` and of the comparison with labels.",
-            critic_label(g),
-            g.agent,
-            g.abstained,
-            g.critic_failures
-        );
-    }
-    if !r.faults.is_empty() {
-        let kinds: Vec<String> = r.faults.iter().map(|(k, n)| format!("{k} {n}")).collect();
-        let _ = writeln!(s, "\nFailed tries of model calls (retried or given up), all tries: {}.\n", kinds.join(", "));
-    }
-    if report.groups.iter().any(|g| g.online.is_some()) {
-        let _ = writeln!(s, "## Online critic recall by error type\n");
-        s.push_str("| agent | critic | OF | IESR | MTT | IEL | false rejections |\n|---|---|---:|---:|---:|---:|---:|\n");
-        for g in &report.groups {
-            let Some(o) = &g.online else { continue };
-            let cell = |e: ErrorType| match o.by_error.get(&e) {
-                Some(c) if c.proposals > 0 => format!("{}/{} ({})", c.rejected, c.proposals, pct(ratio(c.rejected as f64, c.proposals as f64))),
-                _ => "–".into(),
-            };
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} | {}/{} |",
-                g.agent,
-                critic_label(g),
-                cell(ErrorType::OperationFailure),
-                cell(ErrorType::ErrorStateRecovery),
-                cell(ErrorType::MistimedTermination),
-                cell(ErrorType::ElementLocalization),
-                o.confusion.fp,
-                o.confusion.fp + o.confusion.tn,
-            );
-        }
-        s.push('\n');
-    }
-    let _ = writeln!(s, "## Cost by role\n");
-    s.push_str("| agent | critic | agent calls | agent tokens | agent $ | agent $/step | critic calls | critic tokens | critic $ | critic $/step | critic $/attempt | cached calls | spent incl. cut-off tries $ |\n");
-    s.push_str("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    for g in &report.groups {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            g.agent,
-            g.critic,
-            g.usage.agent.calls,
-            g.usage.agent.tokens(),
-            money(g.usage.agent.cost_usd),
-            money(g.cost_per_step.agent),
-            g.usage.critic.calls,
-            g.usage.critic.tokens(),
-            money(g.usage.critic.cost_usd),
-            money(g.cost_per_step.critic),
-            money(g.cost_per_attempt.critic),
-            g.usage.agent.cached_calls + g.usage.critic.cached_calls,
-            money(g.spent.agent.cost_usd + g.spent.critic.cost_usd),
-        );
-    }
-    s.push('\n');
-    if !report.tasks.is_empty() {
-        let _ = writeln!(s, "## Per task (successes / episodes)\n");
-        let critics: Vec<String> = report.tasks[0].by_critic.iter().map(|(c, _, _)| c.clone()).collect();
-        let _ = writeln!(s, "| task | agent | {} |", critics.join(" | "));
-        let _ = writeln!(s, "|---|---|{}|", critics.iter().map(|_| "---:").collect::<Vec<_>>().join("|"));
-        for row in &report.tasks {
-            let cols: Vec<String> = row.by_critic.iter().map(|(_, k, n)| format!("{k}/{n}")).collect();
-            let _ = writeln!(s, "| {} | {} | {} |", row.task, row.agent, cols.join(" | "));
-        }
-        s.push('\n');
-    }
-    let errored: Vec<&CellReport> = report.cells.iter().filter(|c| c.status == "errored").collect();
-    if !errored.is_empty() {
-        let _ = writeln!(s, "## Errored cells\n");
-        for c in errored {
-            let _ = writeln!(s, "- `{}` seed {} agent `{}` critic `{}`: {}", c.task, c.seed, c.agent, c.critic, c.error.as_deref().unwrap_or("?"));
-        }
-        s.push('\n');
-    }
-    s
-}
-
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
-    }
-}
-
-/// One CSV row per group.
-pub fn render_csv(report: &Report) -> String {
-    let mut s = String::from(
-        "agent,critic,critic_privileged,episodes,errored,incomplete,successes,success_rate,ci95_lo,ci95_hi,mean_score,\
-         baseline,diff_vs_baseline,diff_ci95_lo,diff_ci95_hi,mcnemar_p,helped,hurt,attempts_per_step,rejection_rate,\
-         unparseable_verdicts,unparseable_proposals,online_precision,online_recall,online_f1,\
-         agent_calls,agent_tokens,agent_cost_usd,critic_calls,critic_tokens,critic_cost_usd,critic_ms_per_call,spent_cost_usd\n",
-    );
-    for g in &report.groups {
-        let (b, d, lo, hi, p, h, hu) = match &g.vs_baseline {
-            Some(v) => (
-                v.baseline.clone(),
-                v.difference.to_string(),
-                v.ci95.lo.to_string(),
-                v.ci95.hi.to_string(),
-                v.mcnemar_p.to_string(),
-                v.helped.to_string(),
-                v.hurt.to_string(),
-            ),
-            None => Default::default(),
-        };
-        let (op, or, of) = match &g.online {
-            Some(o) => (o.precision.to_string(), o.recall.to_string(), o.f1.to_string()),
-            None => Default::default(),
-        };
-        let u: &Usage = &g.usage.critic;
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            csv_field(&g.agent),
-            csv_field(&g.critic),
-            g.critic_privileged,
-            g.episodes,
-            g.errored,
-            g.incomplete,
-            g.successes,
-            g.success_rate,
-            g.ci95.lo,
-            g.ci95.hi,
-            g.mean_score,
-            csv_field(&b),
-            d,
-            lo,
-            hi,
-            p,
-            h,
-            hu,
-            g.attempts_per_step,
-            g.rejection_rate,
-            g.unparseable_verdicts,
-            g.unparseable_proposals,
-            op,
-            or,
-            of,
-            g.usage.agent.calls,
-            g.usage.agent.tokens(),
-            g.usage.agent.cost_usd,
-            u.calls,
-            u.tokens(),
-            u.cost_usd,
-            g.critic_ms_per_call,
-            g.spent.agent.cost_usd + g.spent.critic.cost_usd,
-        );
-    }
-    s
 }
 
 /// Read a run directory's journal (tolerating a torn last line, which is left in place) and build
@@ -871,12 +626,4 @@ pub fn load(dir: &crate::rundir::RunDir, manifest: &Manifest) -> Result<Report, 
         vec![]
     };
     Ok(build(manifest, &events))
-}
-
-/// Write `report.md`, `report.csv` and `report.json` into the run directory.
-pub fn write(dir: &crate::rundir::RunDir, report: &Report) -> Result<(), crate::Error> {
-    let json = serde_json::to_vec_pretty(report).map_err(|e| crate::Error::Serialize(e.to_string()))?;
-    dir.write_atomic(&dir.root().join("report.json"), &json)?;
-    dir.write_atomic(&dir.root().join("report.md"), render_markdown(report).as_bytes())?;
-    dir.write_atomic(&dir.root().join("report.csv"), render_csv(report).as_bytes())
 }

@@ -1,0 +1,140 @@
+//! Screenshots for model calls against Pillow, side by side in one command: PNG bytes in, the
+//! JPEG a critic sends out (OS-Oracle's API path: smart-resize with its critic bounds, LANCZOS,
+//! JPEG quality 95), cold (every preparation from scratch: no reuse counts), on one thread, over
+//! the shipped simulator screenshots of all three platforms.
+//!
+//! ```sh
+//! PRECRITIC_PIL_PYTHON=/tmp/pil/bin/python cargo bench -p precritic-harness --bench screenshot_prep
+//! ```
+//! Pillow runs in `PRECRITIC_PIL_PYTHON` (default `python3`), the same images, the same output
+//! sizes and quality, timed with `perf_counter` around decode + resize + encode, as precritic is.
+
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use harness::geometry::{smart_resize, ResizeParams};
+use harness::model::image::{decode_rgbx, encode_jpeg_rgbx, prepare, resize_rgbx};
+use harness::model::ImagePolicy;
+use harness::Size;
+
+const PILLOW: &str = r#"
+import io, json, sys, time
+from PIL import Image
+cases = json.load(sys.stdin)
+rounds = cases["rounds"]
+out = {"decode": 0.0, "resize": 0.0, "encode": 0.0, "total": 0.0, "bytes": 0}
+for _ in range(rounds):
+    for c in cases["images"]:
+        data = open(c["path"], "rb").read()
+        t0 = time.perf_counter()
+        img = Image.open(io.BytesIO(data)); img = img.convert("RGB")
+        t1 = time.perf_counter()
+        img = img.resize((c["w"], c["h"]), Image.LANCZOS)
+        t2 = time.perf_counter()
+        buf = io.BytesIO(); img.save(buf, "JPEG", quality=95)
+        t3 = time.perf_counter()
+        out["decode"] += t1 - t0; out["resize"] += t2 - t1; out["encode"] += t3 - t2; out["total"] += t3 - t0
+        out["bytes"] += len(buf.getvalue())
+print(json.dumps(out))
+"#;
+
+fn images() -> Vec<PathBuf> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../bench/sim/images");
+    let mut out = vec![];
+    for app in ["clock", "contacts", "messages", "settings", "files", "mail", "sheets", "shop", "travel"] {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(root.join(app)).unwrap().map(|e| e.unwrap().path()).collect();
+        files.sort();
+        out.extend(files.into_iter().take(4));
+    }
+    out
+}
+
+fn main() {
+    let paths = images();
+    let rounds = 3;
+    let policy = ImagePolicy::OS_ORACLE_API;
+    let cases: Vec<(PathBuf, Vec<u8>, Size, Size)> = paths
+        .iter()
+        .map(|p| {
+            let png = std::fs::read(p).unwrap();
+            let (w, h) = image::image_dimensions(p).unwrap();
+            let size = Size::new(w, h);
+            (p.clone(), png, size, smart_resize(size, ResizeParams::OS_ORACLE).unwrap())
+        })
+        .collect();
+    let n = (cases.len() * rounds) as f64;
+
+    // precritic: the whole path, then its parts.
+    let mut bytes = 0;
+    let t = Instant::now();
+    for _ in 0..rounds {
+        for (_, png, size, _) in &cases {
+            bytes += prepare(png, *size, policy).unwrap().bytes.len();
+        }
+    }
+    let total = t.elapsed().as_secs_f64();
+    let (mut decode, mut resize, mut encode) = (0.0, 0.0, 0.0);
+    for (_, png, _, target) in &cases {
+        let t0 = Instant::now();
+        let (px, size) = decode_rgbx(png).unwrap();
+        let t1 = Instant::now();
+        let small = resize_rgbx(px, size, *target).unwrap();
+        let t2 = Instant::now();
+        let _ = encode_jpeg_rgbx(&small, *target, 95).unwrap();
+        let t3 = Instant::now();
+        decode += (t1 - t0).as_secs_f64();
+        resize += (t2 - t1).as_secs_f64();
+        encode += (t3 - t2).as_secs_f64();
+    }
+    let per = |x: f64, k: f64| x / k * 1000.0;
+    println!("{} screenshots x {rounds} rounds, one thread, PNG -> smart-resize (LANCZOS) -> JPEG q95", cases.len());
+    println!(
+        "precritic  {:>7.2} ms/image   (decode {:.2}, resize {:.2}, encode {:.2})   {:.0} kB/image",
+        per(total, n),
+        per(decode, cases.len() as f64),
+        per(resize, cases.len() as f64),
+        per(encode, cases.len() as f64),
+        bytes as f64 / n / 1000.0
+    );
+
+    let python = std::env::var("PRECRITIC_PIL_PYTHON").unwrap_or_else(|_| "python3".into());
+    let input = serde_json::json!({
+        "rounds": rounds,
+        "images": cases.iter().map(|(p, _, _, t)| serde_json::json!({"path": p, "w": t.width, "h": t.height})).collect::<Vec<_>>(),
+    });
+    let child = std::process::Command::new(&python)
+        .args(["-c", PILLOW])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn();
+    let Ok(mut child) = child else {
+        println!("Pillow: {python} not found (set PRECRITIC_PIL_PYTHON to a Python with Pillow)");
+        return;
+    };
+    use std::io::Write;
+    child.stdin.take().unwrap().write_all(input.to_string().as_bytes()).unwrap();
+    let out = child.wait_with_output().unwrap();
+    if !out.status.success() {
+        println!("Pillow: {} failed: {}", python, String::from_utf8_lossy(&out.stderr));
+        return;
+    }
+    let pil: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = |k: &str| pil[k].as_f64().unwrap();
+    println!(
+        "Pillow     {:>7.2} ms/image   (decode {:.2}, resize {:.2}, encode {:.2})   {:.0} kB/image",
+        per(f("total"), n),
+        per(f("decode"), n),
+        per(f("resize"), n),
+        per(f("encode"), n),
+        f("bytes") / n / 1000.0
+    );
+    println!(
+        "precritic is {:.2}x Pillow's speed (resize alone {:.2}x, encode alone {:.2}x)",
+        f("total") / total,
+        f("resize") / rounds as f64 / resize,
+        f("encode") / rounds as f64 / encode
+    );
+}
