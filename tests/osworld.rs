@@ -325,7 +325,11 @@ fn a_vm_that_dies_mid_episode_leaves_the_pool_and_its_episode_reruns_elsewhere()
     write_actions(&sb.path("actions.json"));
     let urls = vec![b.url(""), a.url("")];
     let mut args = osworld_args(&urls, "run", "actions:actions.json", "none");
-    args.extend(["--tasks", "os/*", "-j", "2"]);
+    // Two episodes of the same multi-step task, one per VM, whichever starts first: the one on
+    // the dying VM dies mid-episode whatever the scheduling (a one-step task could finish there
+    // within the VM's last answers).
+    args.retain(|a| *a != "--seeds" && *a != "1");
+    args.extend(["--tasks", "os/write-file", "--seeds", "0..2", "-j", "2"]);
     let out = sb.command(&args).env("PYTHONPATH", standin()).output().unwrap();
     let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     assert!(out.status.success(), "--- stdout\n{stdout}\n--- stderr\n{stderr}");
