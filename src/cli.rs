@@ -23,6 +23,9 @@ pub(crate) struct Cli {
 pub(crate) enum Command {
     /// Run agents x critics over tasks and seeds through the pre-critic loop (the main job).
     Run(RunArgs),
+    /// Synthesize critic training data (positives and OF/IESR/MTT/IEL negatives with rationales)
+    /// from trajectory datasets and runs; with no --from, from a fresh simulator run.
+    Synth(SynthArgs),
     /// Re-render the report of a run directory from its files alone.
     Report(ReportArgs),
     /// List the tasks an environment offers.
@@ -564,4 +567,56 @@ pub(crate) struct ReplayArgs {
 pub(crate) struct BenchReportArgs {
     /// A `bench run` output directory (its critics' critic_merged.jsonl files).
     pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct SynthArgs {
+    /// A source, KIND:PATH[,key=value...] (repeatable): run:DIR, aitz:DIR, agentnet:FILE[,images=DIR],
+    /// scalecua:FILE[,root=DIR,platform=mobile|desktop|web,split=test]. Default: a simulator run
+    /// made for the purpose (see --sim-seeds).
+    #[arg(long = "from", value_name = "KIND:PATH")]
+    pub from: Vec<String>,
+    /// Output directory; re-running the same command on it resumes (default: synth/<time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Fixes every draw (transforms, split, IESR donors).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Per-type probabilities, e.g. OF=1,IESR=0.5,MTT=1,IEL=0.5 (unnamed types keep theirs).
+    #[arg(long, default_value = "OF=1,IESR=0.5,MTT=1,IEL=0.5")]
+    pub rates: String,
+    /// At most this many IEL candidates per step (one per 2x2 grid cell).
+    #[arg(long, default_value_t = 2)]
+    pub iel_per_step: usize,
+    /// At most this many samples per transform (positives included).
+    #[arg(long)]
+    pub max_per_type: Option<usize>,
+    /// Hamming radius (of 64 pHash bits) within which two screens are "highly similar" (IESR).
+    #[arg(long, default_value_t = 8)]
+    pub iesr_radius: u32,
+    /// Share of episode groups held out for validation.
+    #[arg(long, default_value_t = 0.05)]
+    pub validation_fraction: f64,
+    /// Keep trajectories of test splits (OS-Critic Bench was built from them).
+    #[arg(long)]
+    pub allow_test_splits: bool,
+    /// What to do with a malformed record.
+    #[arg(long, value_enum, default_value = "error")]
+    pub on_bad_row: OnBadRow,
+    /// Keep samples identical to an earlier one.
+    #[arg(long)]
+    pub no_dedup: bool,
+    /// Who writes rationales: `template` (deterministic, offline; the default).
+    #[arg(long, default_value = "template")]
+    pub annotator: String,
+    /// Seeds of the default simulator run (a count, list or range, as `run --seeds`).
+    #[arg(long, default_value = "3")]
+    pub sim_seeds: String,
+    /// After writing, restore every simulator sample's state in the simulator and report how
+    /// often its labeler agrees with the sample's label, per transform.
+    #[arg(long)]
+    pub validate: bool,
+    /// Print the stats (and the validation) as JSON.
+    #[arg(long)]
+    pub json: bool,
 }

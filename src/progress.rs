@@ -40,3 +40,46 @@ impl RunObserver for Bar {
         }
     }
 }
+
+/// A bar per stage of `synth` (a spinner where the total is unknown).
+pub(crate) struct StageBar {
+    bar: ProgressBar,
+    quiet: bool,
+}
+
+impl StageBar {
+    pub(crate) fn new(quiet: bool) -> StageBar {
+        StageBar { bar: ProgressBar::with_draw_target(None, if quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() }), quiet }
+    }
+
+    pub(crate) fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl trainer::synth::Progress for StageBar {
+    fn stage(&self, name: &str, total: Option<u64>) {
+        self.bar.reset();
+        self.bar.set_length(total.unwrap_or(0));
+        let template = if total.is_some() {
+            "{spinner} {prefix:>10} [{elapsed_precise}] {bar:36} {pos}/{len} trajectories  {per_sec}  eta {eta}"
+        } else {
+            "{spinner} {prefix:>10} [{elapsed_precise}] {pos} records  {per_sec}"
+        };
+        if let Ok(style) = ProgressStyle::with_template(template) {
+            self.bar.set_style(style.progress_chars("=> "));
+        }
+        self.bar.set_prefix(name.to_string());
+    }
+
+    fn advance(&self) {
+        self.bar.inc(1);
+    }
+
+    fn note(&self, message: &str) {
+        // Shown whether or not stderr is a terminal (the bar itself only draws on one).
+        if !self.quiet {
+            self.bar.suspend(|| eprintln!("{message}"));
+        }
+    }
+}

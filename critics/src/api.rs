@@ -12,9 +12,9 @@
 use async_trait::async_trait;
 use harness::model::backends::{resolve, Backends, Family, ENDPOINT_PARAMS};
 use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Part, Role, TokenLogprob};
-use harness::{ComponentError, ComponentInfo, CoordinateSpace, Critic, CriticContext, Critique, Proposal, Spec, SpecError};
+use harness::{ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError};
 
-use crate::prompts::{build, resized_resolution, CriticInput, PromptStyle};
+use crate::prompts::{build, CriticInput, PromptStyle};
 
 /// A critic that calls a model.
 #[derive(Debug, Clone)]
@@ -92,12 +92,10 @@ impl ApiCritic {
 pub(crate) fn judged_actions(ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<(Vec<String>, String), ComponentError> {
     let obs = ctx.observation;
     let screen = obs.size();
-    let space = CoordinateSpace::Resized { size: resized_resolution(obs.platform, Some(screen)) };
+    let quote = |a: &harness::Action| crate::prompts::quoted_action(a, obs.platform, screen);
     match (ctx.recorded, &proposal.action) {
         (Some(r), _) => Ok((r.history.clone(), r.current.clone())),
-        (None, Some(action)) => {
-            Ok((ctx.history.iter().map(|h| h.action.to_space(screen, space).to_json_string()).collect(), action.to_space(screen, space).to_json_string()))
-        }
+        (None, Some(action)) => Ok((ctx.history.iter().map(|h| quote(&h.action)).collect(), quote(action))),
         (None, None) => Err(ComponentError::fatal("there is no action to judge")),
     }
 }

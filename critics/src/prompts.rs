@@ -14,7 +14,7 @@
 //! `scripts/golden_prompts.py`).
 
 use harness::geometry::{round_half_even, smart_resize, ResizeParams};
-use harness::{pyliteral, Platform, Size};
+use harness::{pyliteral, Action, CoordinateSpace, Platform, Size};
 use serde_json::Value;
 
 /// The system message.
@@ -68,6 +68,14 @@ pub fn resized_resolution(platform: Platform, image_size: Option<Size>) -> Size 
         Platform::Desktop | Platform::Web => Size::new(1176, 784),
     };
     image_size.and_then(|s| smart_resize(s, ResizeParams::OS_ORACLE).ok()).unwrap_or(fallback)
+}
+
+/// An action as the critic prompt quotes it for a screen of `screen` pixels: tool-call JSON in
+/// the smart-resized pixel space the critic sees. Online critics and synthesized training data
+/// both quote actions through this, so their prompts agree byte for byte.
+pub fn quoted_action(action: &Action, platform: Platform, screen: Size) -> String {
+    let space = CoordinateSpace::Resized { size: resized_resolution(platform, Some(screen)) };
+    action.to_space(screen, space).to_json_string()
 }
 
 /// Python's `s.strip().strip(';"')`.

@@ -292,6 +292,82 @@ fn write_py_str(s: &str, out: &mut String) {
     out.push(quote);
 }
 
+/// A Python call with literal arguments, `name(1, 'a', key=[2, 3])`, as datasets store actions
+/// (`pyautogui.click(x=0.5, y=0.2)`, ScaleCUA's `click(x=0.3674, y=0.9192)`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PyCall {
+    /// The dotted name (`pyautogui.click`).
+    pub name: String,
+    /// Positional arguments, in order.
+    pub args: Vec<Value>,
+    /// Keyword arguments, in order.
+    pub kwargs: Vec<(String, Value)>,
+}
+
+impl PyCall {
+    /// The keyword argument `key`, else the positional argument at `position`.
+    pub fn arg(&self, key: &str, position: usize) -> Option<&Value> {
+        self.kwargs.iter().find(|(k, _)| k == key).map(|(_, v)| v).or_else(|| self.args.get(position))
+    }
+
+    /// The name after its last dot (`click` for `pyautogui.click`).
+    pub fn short_name(&self) -> &str {
+        self.name.rsplit('.').next().unwrap_or(&self.name)
+    }
+}
+
+/// Parse one call statement; trailing text other than a `#` comment is an error.
+pub fn parse_call(input: &str) -> Result<PyCall, PyLiteralError> {
+    let s = input.trim_start();
+    let lead = input.len() - s.len();
+    let err = |offset: usize, message: &str| PyLiteralError { offset: lead + offset, message: message.to_string() };
+    let name_len = s.find(|c: char| !(c.is_alphanumeric() || c == '_' || c == '.')).unwrap_or(s.len());
+    if name_len == 0 {
+        return Err(err(0, "expected a function name"));
+    }
+    let name = s[..name_len].to_string();
+    let mut i = name_len + s[name_len..].len() - s[name_len..].trim_start().len();
+    if !s[i..].starts_with('(') {
+        return Err(err(i, "expected `(` after the function name"));
+    }
+    i += 1;
+    let mut call = PyCall { name, args: Vec::new(), kwargs: Vec::new() };
+    loop {
+        i += s[i..].len() - s[i..].trim_start().len();
+        if s[i..].starts_with(')') {
+            let rest = s[i + 1..].trim();
+            if !rest.is_empty() && !rest.starts_with('#') {
+                return Err(err(i + 1, "unexpected text after the call"));
+            }
+            return Ok(call);
+        }
+        // `key=` (but not `key==`) starts a keyword argument.
+        let ident_len = s[i..].find(|c: char| !(c.is_alphanumeric() || c == '_')).unwrap_or(s.len() - i);
+        let after_ident = s[i + ident_len..].trim_start();
+        let keyword = ident_len > 0 && !s[i..].starts_with(|c: char| c.is_ascii_digit()) && after_ident.starts_with('=') && !after_ident.starts_with("==");
+        if keyword {
+            let key = s[i..i + ident_len].to_string();
+            i = s.len() - after_ident.len() + 1;
+            let (v, used) = parse_prefix(&s[i..]).map_err(|e| err(i + e.offset, &format!("argument {key}: {}", e.message)))?;
+            call.kwargs.push((key, v));
+            i += used;
+        } else {
+            let (v, used) = parse_prefix(&s[i..]).map_err(|e| err(i + e.offset, &e.message))?;
+            if !call.kwargs.is_empty() {
+                return Err(err(i, "positional argument after a keyword argument"));
+            }
+            call.args.push(v);
+            i += used;
+        }
+        i += s[i..].len() - s[i..].trim_start().len();
+        if s[i..].starts_with(',') {
+            i += 1;
+        } else if !s[i..].starts_with(')') {
+            return Err(err(i, "expected `,` or `)`"));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,5 +407,20 @@ mod tests {
         let v = json!({"name": "computer_use", "arguments": {"action": "type", "text": "it's", "pixels": -5, "t": 2.0}});
         assert_eq!(to_python_repr(&v), r#"{'name': 'computer_use', 'arguments': {'action': 'type', 'text': "it's", 'pixels': -5, 't': 2.0}}"#);
         assert_eq!(parse(&to_python_repr(&v)).unwrap(), v);
+    }
+    #[test]
+    fn calls_read_positional_and_keyword_literals() {
+        let c = parse_call("pyautogui.hotkey(['ctrl', 'c'], interval=0.1)").unwrap();
+        assert_eq!(c.name, "pyautogui.hotkey");
+        assert_eq!(c.short_name(), "hotkey");
+        assert_eq!(c.args, vec![serde_json::json!(["ctrl", "c"])]);
+        assert_eq!(c.arg("interval", 9), Some(&serde_json::json!(0.1)));
+        let c = parse_call("  click(x=0.3674, y=-0.9192)  # tap").unwrap();
+        assert_eq!(c.arg("y", 1), Some(&serde_json::json!(-0.9192)));
+        assert_eq!(parse_call("scroll(-3)").unwrap().arg("clicks", 0), Some(&serde_json::json!(-3)));
+        assert_eq!(parse_call("terminate(status='success')").unwrap().arg("status", 0), Some(&serde_json::json!("success")));
+        for bad in ["click(x=1) extra", "click(x=1", "(1)", "f(a=1, 2)", "f(1 2)"] {
+            assert!(parse_call(bad).is_err(), "{bad}");
+        }
     }
 }

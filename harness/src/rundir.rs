@@ -15,7 +15,7 @@
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 
 use serde::{Deserialize, Serialize};
@@ -132,7 +132,6 @@ impl Manifest {
 pub struct RunDir {
     root: PathBuf,
     known_blobs: Mutex<HashSet<String>>,
-    tmp_counter: AtomicU64,
     sync: std::sync::atomic::AtomicBool,
 }
 
@@ -234,12 +233,7 @@ impl RunDir {
     }
 
     fn at(path: &Path) -> RunDir {
-        RunDir {
-            root: path.to_path_buf(),
-            known_blobs: Mutex::new(HashSet::new()),
-            tmp_counter: AtomicU64::new(0),
-            sync: std::sync::atomic::AtomicBool::new(true),
-        }
+        RunDir { root: path.to_path_buf(), known_blobs: Mutex::new(HashSet::new()), sync: std::sync::atomic::AtomicBool::new(true) }
     }
 
     fn read_manifest(&self) -> Result<Manifest, Error> {
@@ -289,19 +283,7 @@ impl RunDir {
     }
 
     fn write_renamed(&self, path: &Path, bytes: &[u8], sync: bool) -> Result<(), Error> {
-        use std::io::Write;
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
-        }
-        let n = self.tmp_counter.fetch_add(1, Ordering::Relaxed);
-        let tmp = path.with_extension(format!("tmp.{}.{n}", std::process::id()));
-        let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
-        if sync {
-            f.sync_data().map_err(|e| Error::io(&tmp, e))?;
-        }
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+        write_file_atomic(path, bytes, sync)
     }
 
     fn first_time(&self, key: &str, path: &Path) -> Result<bool, Error> {
@@ -437,4 +419,25 @@ fn describe_settings_difference(old: &RunSettings, new: &RunSettings) -> String 
     } else {
         diffs.join("; ")
     }
+}
+
+/// Write `bytes` to `path` through a temporary file beside it and a rename, so a reader (or a
+/// crash) sees the old file or the new one, never half of one; with `sync`, the data is on disk
+/// before the rename.
+pub fn write_file_atomic(path: &Path, bytes: &[u8], sync: bool) -> Result<(), Error> {
+    use std::io::Write;
+    static COUNTER: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+    }
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp.{}.{n}", std::process::id()));
+    let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
+    if sync {
+        f.sync_data().map_err(|e| Error::io(&tmp, e))?;
+    }
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }

@@ -5,6 +5,7 @@ mod env;
 mod inspect;
 mod perf;
 mod run;
+mod synth;
 
 use std::collections::BTreeSet;
 use std::process::ExitCode;
@@ -19,6 +20,7 @@ use crate::registry;
 pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run(args) => run::run(args, cli.quiet),
+        Command::Synth(args) => synth::synth(args, cli.quiet),
         Command::Report(args) => report(args),
         Command::Tasks(args) => tasks(args),
         Command::Components => components(),

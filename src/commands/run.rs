@@ -67,7 +67,8 @@ pub(crate) fn loop_config(args: &RunArgs) -> Result<LoopConfig> {
     })
 }
 
-pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
+/// Plan, execute and report a run: everything `precritic run` does but print.
+pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
     // Stage two of argument handling: build and validate everything before any work.
     let built = registry::environment(&args.env, &args.real)?;
     let (env_spec, environment) = (built.spec, built.provider);
@@ -79,7 +80,7 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
     let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
     let agents = registry::agents(&args.agent, &backends)?;
     let critics = registry::critics(&args.critics, &backends)?;
-    let loop_config = loop_config(&args)?;
+    let loop_config = loop_config(args)?;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     // Real environments: one episode per server; the simulator: one per core.
     let jobs = args.jobs.unwrap_or(built.servers.unwrap_or(cores));
@@ -135,6 +136,20 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
         Some(hook) => hook(&dir, &manifest, &report)?,
         None => Vec::new(),
     };
+    Ok(Executed { dir, report, outcome, viewer, extras })
+}
+
+/// A run carried out, before anything is printed.
+pub(crate) struct Executed {
+    pub(crate) dir: Arc<RunDir>,
+    pub(crate) report: harness::report::Report,
+    outcome: harness::runner::RunOutcome,
+    viewer: harness::viewer::ViewerSummary,
+    extras: Vec<String>,
+}
+
+pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
+    let Executed { dir, report, outcome, viewer, extras } = execute_run(&args, quiet)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -1,17 +1,21 @@
 //! Critic training: the data flywheel and the two-stage recipe of OS-Oracle (§3–§4).
 //!
+//! # What it owns
+//! - [`synth`]: **synthesis** of critic training data from trajectory datasets and precritic
+//!   runs — positives, and the four negative types of the paper: OF (type before click, repeated
+//!   clicks, boundary scrolls), IESR (injected error states where only Back is right), MTT
+//!   (actions after completion, premature terminate), IEL (wrong elements) — annotated with
+//!   rationales and written as an OS-Critic Bench corpus plus LLaMA-Factory and ms-swift SFT files.
+//!
 //! # What it will own
-//! - **Synthesis** of critic training data from trajectories: positives, and the four negative
-//!   types of the paper — OF (type before click, repeated clicks, boundary scrolls), IESR (injected
-//!   error states where only Back is right), MTT (actions after completion, premature terminate),
-//!   IEL (wrong or edge-missed elements).
 //! - **Filtering** recorded trajectories with a critic into SFT data (the data flywheel).
 //! - **Training**: SFT, then CP-GRPO (accuracy, format and consistency rewards, α = 0.9, β = 0.05,
 //!   γ = 0.05), natively for small runs and as exports (LLaMA-Factory, EasyR1, verl) for 7B runs.
 //!
 //! # What it must not do
-//! - Reimplement the verdict parser or the local model: it reuses `critics` (the one sideways edge
-//!   of the crate graph, see docs/ARCHITECTURE.md).
-//!
-//! # Status
-//! Empty: the training issues come after the core, the model backends and the benchmark.
+//! - Reimplement the verdict parser, the prompt builder or the local model: it reuses `critics`
+//!   (the one sideways edge of the crate graph, see docs/ARCHITECTURE.md).
+//! - Run an environment: synthesis reads recorded trajectories only (simulator validation of its
+//!   samples lives in the binary, which may wire both).
+
+pub mod synth;

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use harness::recorded::{finished_episodes, RecordedEpisode};
 use harness::rng::Rng;
 use harness::rundir::{RunDir, SceneRenderers};
-use harness::{Action, CoordinateSpace, ErrorType, Platform, Screenshot, Size};
+use harness::{Action, ErrorType, Platform, Screenshot, Size};
 use serde::Serialize;
 use serde_json::{json, Value};
 
@@ -187,8 +187,7 @@ pub fn make(run_dir: &Path, opts: &MakeOptions, renderers: SceneRenderers) -> Re
 
 /// The action as OS-Critic Bench writes it: tool-call JSON in the smart-resized pixels of `screen`.
 fn bench_action(action: &Action, platform: Platform, screen: Size) -> String {
-    let space = CoordinateSpace::Resized { size: resized_resolution(platform, Some(screen)) };
-    action.to_space(screen, space).to_json_string()
+    crate::prompts::quoted_action(action, platform, screen)
 }
 
 fn write_image(shot: &Screenshot, app: &str, out: &Path, written: &mut HashSet<String>) -> Result<String, BenchError> {

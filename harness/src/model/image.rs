@@ -76,6 +76,12 @@ pub fn resize_rgbx(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, Ima
     resize_pixels(px, size, target, fr::PixelType::U8x4)
 }
 
+/// [`resize_lanczos`] on one-channel (grey) pixels, as Pillow resizes an `L` image (perceptual
+/// hashes of screenshots).
+pub fn resize_gray(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, ImageError> {
+    resize_pixels(px, size, target, fr::PixelType::U8)
+}
+
 /// [`resize_lanczos`] on packed pixels of `kind` (RGB, or RGBX whose fourth byte is ignored).
 fn resize_pixels(px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> Result<Vec<u8>, ImageError> {
     let (dh, dw) = (i64::from(size.height) - i64::from(target.height), i64::from(size.width) - i64::from(target.width));

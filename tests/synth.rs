@@ -1,0 +1,312 @@
+//! `precritic synth` end to end: the default (a simulator run), validation against the
+//! simulator's labeler, the corpus in `bench run` / `bench score` / `bench report`, SFT prompts
+//! equal to the online critic's, determinism, resumption after a crash, the contamination guard
+//! and bad records.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod util;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use util::{read_json, Sandbox};
+
+fn lines(p: &Path) -> Vec<Value> {
+    std::fs::read_to_string(p).unwrap_or_default().lines().filter(|l| !l.trim().is_empty()).map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+fn rows(out: &Path) -> Vec<Value> {
+    ["mobile.jsonl", "desktop.jsonl", "web.jsonl"].iter().flat_map(|f| lines(&out.join(f))).collect()
+}
+
+/// Every output file's bytes (images by name), for byte-for-byte comparisons.
+fn outputs(out: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut m = BTreeMap::new();
+    for name in [
+        "mobile.jsonl",
+        "desktop.jsonl",
+        "web.jsonl",
+        "llamafactory_train.jsonl",
+        "llamafactory_validation.jsonl",
+        "swift_train.jsonl",
+        "swift_validation.jsonl",
+        "dataset_info.json",
+        "stats.json",
+        "stats.md",
+    ] {
+        m.insert(name.to_string(), std::fs::read(out.join(name)).unwrap_or_else(|e| panic!("{name}: {e}")));
+    }
+    let mut stack = vec![out.join("images")];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                m.insert(p.strip_prefix(out).unwrap().display().to_string(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    m
+}
+
+/// Equal outputs, or a panic naming the files that differ (not their bytes).
+fn assert_same(a: &BTreeMap<String, Vec<u8>>, b: &BTreeMap<String, Vec<u8>>, what: &str) {
+    let names: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    let differ: Vec<&&String> = names.iter().filter(|n| a.get(**n) != b.get(**n)).collect();
+    assert!(differ.is_empty(), "{what}: {differ:?} differ");
+}
+
+fn sim_run(sb: &Sandbox, name: &str, seeds: &str) -> PathBuf {
+    sb.run(&["-q", "run", "--critics", "none", "--seeds", seeds, "--run-dir", name, "--json"]).expect_code(0);
+    sb.path(name)
+}
+
+#[test]
+fn synth_with_no_flags_makes_a_validated_corpus_that_the_bench_tools_take() {
+    let sb = Sandbox::new();
+    let ran = sb.run(&["-q", "synth", "--out", "corpus", "--sim-seeds", "2", "--validate", "--json"]).expect_code(0);
+    let report: Value = serde_json::from_str(&ran.stdout).unwrap();
+    let stats = &report["stats"];
+    assert_eq!(stats["annotator"], "template");
+    let mut by_type: BTreeMap<String, u64> = BTreeMap::new();
+    for platforms in stats["cells"].as_object().unwrap().values() {
+        for cell in platforms.as_object().unwrap().values() {
+            *by_type.entry("positive".into()).or_insert(0) += cell["positives"].as_u64().unwrap();
+            for (k, v) in cell["negatives"].as_object().unwrap() {
+                *by_type.entry(k.clone()).or_insert(0) += v.as_u64().unwrap();
+            }
+        }
+    }
+    for t in ["positive", "OF", "IESR", "MTT", "IEL"] {
+        assert!(by_type.get(t).copied().unwrap_or(0) > 0, "no {t} samples: {by_type:?}");
+    }
+    // Restored in the simulator, its labeler agrees with the synthesized labels.
+    let v = &report["validation"]["by_error_type"];
+    for t in ["OF", "MTT", "IEL"] {
+        let rate = v[t]["rate"].as_f64().unwrap();
+        assert!(rate >= 0.95, "{t}: the labeler agrees with {:.1}% of the samples\n{:#}", rate * 100.0, report["validation"]);
+    }
+    assert!(v["IESR"]["samples"].as_u64().unwrap() > 0);
+
+    let out = sb.path("corpus");
+    let all = rows(&out);
+    assert_eq!(all.len() as u64, stats["samples"].as_u64().unwrap());
+    for r in &all {
+        assert!(out.join(r["image"].as_str().unwrap()).is_file(), "{}", r["image"]);
+        assert_eq!(r["annotator"], "template");
+        let rationale = r["rationale"].as_str().unwrap();
+        let yes = r["pred_label"].as_bool().unwrap();
+        assert!(rationale.ends_with(if yes { "(Yes/No) Yes" } else { "(Yes/No) No" }), "{rationale}");
+        assert_eq!(r["error_type"].is_null(), yes);
+    }
+    // An IESR sample and its Back pair sit on a donor's screen, and name the donor.
+    let iesr = all.iter().find(|r| r["transform"] == "iesr_continue").expect("an IESR sample");
+    assert!(iesr["donor"]["episode_id"].as_str().unwrap() != iesr["episode_id"].as_str().unwrap());
+    // The split is by group: no group on both sides.
+    let mut side_of: BTreeMap<String, String> = BTreeMap::new();
+    for r in &all {
+        let g = r["group"].as_str().unwrap().to_string();
+        let s = r["split"].as_str().unwrap().to_string();
+        assert_eq!(side_of.entry(g.clone()).or_insert_with(|| s.clone()), &s, "group {g} straddles the split");
+    }
+    // SFT files: one line per row, split as the rows are, with the image first.
+    let train = lines(&out.join("llamafactory_train.jsonl"));
+    let val = lines(&out.join("llamafactory_validation.jsonl"));
+    assert_eq!(train.len() + val.len(), all.len());
+    assert_eq!(lines(&out.join("swift_train.jsonl")).len(), train.len());
+    assert!(train[0]["conversations"][0]["value"].as_str().unwrap().starts_with("<image>You are an expert GUI task evaluator."));
+    assert_eq!(train[0]["system"], "You are a helpful assistant.");
+    let info = read_json(&out.join("dataset_info.json"));
+    assert_eq!(info["precritic_critic_train"]["file_name"], "llamafactory_train.jsonl");
+    assert_eq!(info["precritic_critic_train"]["formatting"], "sharegpt");
+
+    // The corpus is a benchmark: bench run, score and report take it unchanged.
+    let ran = sb.run(&["-q", "bench", "run", "--data", "corpus", "--critics", "rules,oracle", "--out", "judged", "--json"]).expect_code(0);
+    let scored: Value = serde_json::from_str(&ran.stdout).unwrap();
+    assert!(!ran.stdout.is_empty() && scored.is_object(), "{}", ran.stdout);
+    sb.run(&["-q", "bench", "score", "judged"]).expect_code(0);
+    sb.run(&["-q", "bench", "report", "judged"]).expect_code(0);
+}
+
+#[test]
+fn the_sft_prompt_is_the_online_critics_prompt_byte_for_byte() {
+    use harness::model::{Backends, ClientOptions, ModelClient, ModelConfig};
+    use harness::rundir::RunDir;
+    use harness::Critic;
+
+    let sb = Sandbox::new();
+    let run = sim_run(&sb, "r", "1");
+    sb.run(&["-q", "synth", "--from", "run:r", "--out", "c", "--validation-fraction", "0"]).expect_code(0);
+    let (dir, manifest) = RunDir::open(&run).unwrap();
+    let (events, _) = harness::journal::read(&dir.journal_path()).unwrap();
+    let episodes = harness::recorded::finished_episodes(&manifest, &events);
+    let backends = Backends { client: ModelClient::new(ClientOptions::default()).unwrap(), config: ModelConfig::default() };
+    let critic = critics::api::ApiCritic::from_spec(&harness::Spec::parse("os-oracle:http://127.0.0.1:9/v1").unwrap(), &backends).unwrap().unwrap();
+    let sft = lines(&sb.path("c/swift_train.jsonl"));
+    let mut compared = 0;
+    for (row, sample) in rows(&sb.path("c")).iter().zip(&sft).filter(|(r, _)| r["transform"] == "positive" && r["step"].as_u64().unwrap() > 0) {
+        let episode =
+            episodes.iter().find(|e| format!("run:r/{}#{}#{}#{}", e.cell.task, e.cell.seed, e.cell.agent, e.cell.critic) == row["episode_id"]).unwrap();
+        let st = &episode.steps[row["step"].as_u64().unwrap() as usize];
+        let observation = episode.observation(st, &dir, envs::scene_renderer).unwrap();
+        let history = episode.history_before(st.step, &dir, envs::scene_renderer).unwrap();
+        let proposal = st.executed_attempt().unwrap().proposal.clone();
+        let ctx = harness::CriticContext {
+            task: &episode.task,
+            observation: &observation,
+            history: &history,
+            step: st.step,
+            attempt: 1,
+            seed: 0,
+            label: None,
+            recorded: None,
+        };
+        let messages = critic.prompt(&ctx, &proposal).unwrap().unwrap();
+        let text = |m: &harness::model::ChatMessage| -> String {
+            m.content.iter().filter_map(|p| if let harness::model::Part::Text(t) = p { Some(t.clone()) } else { None }).collect()
+        };
+        // The screenshot goes first in the online message, where `<image>` stands in SFT files.
+        assert!(matches!(messages[1].content.first(), Some(harness::model::Part::Image(_))));
+        let (online_system, online_user) = (text(&messages[0]), text(&messages[1]));
+        assert_eq!(sample["messages"][0]["content"].as_str().unwrap(), online_system);
+        assert_eq!(sample["messages"][1]["content"].as_str().unwrap(), format!("<image>{online_user}"), "row {}", row["episode_id"]);
+        compared += 1;
+        if compared == 25 {
+            break;
+        }
+    }
+    assert!(compared >= 10, "compared {compared}");
+}
+
+#[test]
+fn the_same_inputs_and_seed_give_the_same_bytes_and_a_crash_resumes_to_them() {
+    let sb = Sandbox::new();
+    sim_run(&sb, "r", "2");
+    let synth = |out: &str, seed: &str| sb.run(&["-q", "synth", "--from", "run:r", "--out", out, "--seed", seed]).expect_code(0);
+    synth("a", "0");
+    synth("b", "0");
+    let a = outputs(&sb.path("a"));
+    assert_same(&a, &outputs(&sb.path("b")), "two runs of the same inputs and seed");
+    synth("other-seed", "1");
+    assert_ne!(a["mobile.jsonl"], outputs(&sb.path("other-seed"))["mobile.jsonl"], "the seed changes nothing");
+
+    // A crash: both passes cut mid-way, a torn last line, derived files gone.
+    let b = sb.path("b");
+    let samples = std::fs::read_to_string(b.join("samples.jsonl")).unwrap();
+    let keep: Vec<&str> = samples.lines().take(samples.lines().count() / 2).collect();
+    std::fs::write(b.join("samples.jsonl"), format!("{}\n{{\"source\": 0, \"ordi", keep.join("\n"))).unwrap();
+    let facts = std::fs::read_to_string(b.join("facts.jsonl")).unwrap();
+    let keep_facts: Vec<&str> = facts.lines().take(facts.lines().count() * 3 / 4).collect();
+    std::fs::write(b.join("facts.jsonl"), keep_facts.join("\n") + "\n").unwrap();
+    for f in ["mobile.jsonl", "stats.json", "swift_train.jsonl"] {
+        std::fs::remove_file(b.join(f)).unwrap();
+    }
+    let ran = sb.run(&["synth", "--from", "run:r", "--out", "b", "--json"]).expect_code(0);
+    assert!(ran.stderr.contains("resuming"), "{}", ran.stderr);
+    assert_same(&a, &outputs(&b), "a resumed run and an uninterrupted one");
+    let ids: Vec<String> = rows(&b).iter().map(|r| r["dedup_key"].as_str().unwrap().to_string()).collect();
+    let unique: std::collections::BTreeSet<&String> = ids.iter().collect();
+    assert_eq!(unique.len(), ids.len(), "duplicates after resuming");
+
+    // Resuming with other settings is refused, naming them.
+    let ran = sb.run(&["synth", "--from", "run:r", "--out", "b", "--seed", "7"]).expect_code(2);
+    assert!(ran.stderr.contains("other settings") && ran.stderr.contains("seed"), "{}", ran.stderr);
+}
+
+#[test]
+fn a_killed_synth_resumes_without_duplicates_or_losses() {
+    let sb = Sandbox::new();
+    sim_run(&sb, "r", "3");
+    sb.run(&["-q", "synth", "--from", "run:r", "--out", "whole"]).expect_code(0);
+    let mut child = sb.command(&["-q", "synth", "--from", "run:r", "--out", "killed"]).spawn().unwrap();
+    let samples = sb.path("killed/samples.jsonl");
+    let started = std::time::Instant::now();
+    while std::fs::read_to_string(&samples).map(|s| s.lines().count()).unwrap_or(0) < 5 && started.elapsed().as_secs() < 120 {
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    child.wait().unwrap();
+    sb.run(&["-q", "synth", "--from", "run:r", "--out", "killed"]).expect_code(0);
+    assert_same(&outputs(&sb.path("whole")), &outputs(&sb.path("killed")), "a killed and resumed run and an uninterrupted one");
+}
+
+fn shared_aitz() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/datasets/aitz");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    let msg = format!("SKIPPED: {} is absent", dir.display());
+    assert!(std::env::var_os("CI").is_none(), "{msg}");
+    eprintln!("{msg}");
+    None
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let dest = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            copy_dir(&p, &dest);
+        } else if p.extension().is_some_and(|x| x == "json" || x == "png") {
+            std::fs::copy(&p, &dest).unwrap();
+        }
+    }
+}
+
+#[test]
+fn test_splits_are_excluded_unless_allowed_and_counted_either_way() {
+    let Some(aitz) = shared_aitz() else { return };
+    let sb = Sandbox::new();
+    let episode = "GOOGLE_APPS-523638528775825151";
+    copy_dir(&aitz.join(episode), &sb.path(&format!("aitz/train/google_apps/{episode}")));
+    // The same episode again under the release's test folder, renamed to be another episode.
+    let test_dir = sb.path("aitz/test/google_apps/GOOGLE_APPS-1");
+    std::fs::create_dir_all(&test_dir).unwrap();
+    for i in 0..4 {
+        std::fs::copy(sb.path(&format!("aitz/train/google_apps/{episode}/{episode}_{i}.png")), test_dir.join(format!("GOOGLE_APPS-1_{i}.png"))).unwrap();
+    }
+    std::fs::copy(sb.path(&format!("aitz/train/google_apps/{episode}/{episode}.json")), test_dir.join("GOOGLE_APPS-1.json")).unwrap();
+
+    let ran = sb.run(&["-q", "synth", "--from", "aitz:aitz", "--out", "guarded", "--json"]).expect_code(0);
+    let stats = &serde_json::from_str::<Value>(&ran.stdout).unwrap()["stats"];
+    assert_eq!(stats["sources"]["aitz"]["excluded_test_split"], 1);
+    assert_eq!(stats["sources"]["aitz"]["trajectories"], 1);
+    assert!(rows(&sb.path("guarded")).iter().all(|r| r["episode_id"] == format!("aitz:{episode}")));
+    let md = std::fs::read_to_string(sb.path("guarded/stats.md")).unwrap();
+    assert!(md.contains("| aitz | 1 | 4 | 0 | 1 | 0 |"), "{md}");
+
+    let ran = sb.run(&["-q", "synth", "--from", "aitz:aitz", "--out", "open", "--allow-test-splits", "--json"]).expect_code(0);
+    let stats = &serde_json::from_str::<Value>(&ran.stdout).unwrap()["stats"];
+    assert_eq!(stats["sources"]["aitz"]["trajectories"], 2);
+    let aitz_rows = rows(&sb.path("open"));
+    // The AITZ episode yields its positives, IEL from its OCR/icon boxes and MTT from its
+    // completion; the bench layout keeps the boxes as ui_elements.
+    for t in ["positive", "iel_wrong_element", "mtt_after_done", "mtt_early_terminate"] {
+        assert!(aitz_rows.iter().any(|r| r["transform"] == t), "no {t}");
+    }
+}
+
+#[test]
+fn a_bad_record_stops_with_its_file_line_and_field_or_is_skipped_and_counted() {
+    let sb = Sandbox::new();
+    image::RgbImage::from_pixel(100, 60, image::Rgb([250, 250, 250])).save(sb.path("a.png")).unwrap();
+    let good = r#"{"image": "a.png", "width": 100, "height": 60, "conversations": [{"from": "human", "value": "<image>\nTask: open it\n\nPrevious operations:\nNone"}, {"from": "gpt", "value": "<action>\nclick(x=0.5, y=0.5)\n</action>"}]}"#;
+    let bad = good.replace("\"width\": 100", "\"width\": \"wide\"");
+    std::fs::write(sb.path("web_rows.jsonl"), format!("{good}\n{bad}\n{good}\n")).unwrap();
+    let ran = sb.run(&["-q", "synth", "--from", "scalecua:web_rows.jsonl", "--out", "strict"]).expect_code(2);
+    assert!(ran.stderr.contains("web_rows.jsonl, line 2, field `width`"), "{}", ran.stderr);
+    // What was measured before the bad record is kept.
+    assert_eq!(lines(&sb.path("strict/facts.jsonl")).len(), 1);
+    let ran = sb.run(&["-q", "synth", "--from", "scalecua:web_rows.jsonl", "--out", "strict", "--on-bad-row", "skip", "--json"]).expect_code(0);
+    let stats = &serde_json::from_str::<Value>(&ran.stdout).unwrap()["stats"];
+    assert_eq!(stats["sources"]["scalecua"]["bad_records"], 1);
+    assert_eq!(stats["sources"]["scalecua"]["trajectories"], 2);
+    assert!(stats["bad_record_examples"][0].as_str().unwrap().contains("line 2"));
+}
