@@ -606,9 +606,21 @@ pub(crate) struct SynthArgs {
     /// Keep samples identical to an earlier one.
     #[arg(long)]
     pub no_dedup: bool,
-    /// Who writes rationales: `template` (deterministic, offline; the default).
+    /// Who writes rationales: `template` (deterministic, offline; the default) or a model spec
+    /// (`gpt-4o`, `openai:MODEL@URL`, `os-oracle:URL`, ...); samples whose rationale's verdict
+    /// disagrees with the label are dropped and counted.
     #[arg(long, default_value = "template")]
     pub annotator: String,
+    /// Detect elements where a step has none with OmniParser V2 (`omniparser:URL`, its `/parse/`
+    /// server); where a step has a metadata list, the detections it confirms (IoU > 0.7) feed IEL.
+    #[arg(long, value_name = "omniparser:URL")]
+    pub elements: Option<String>,
+    /// Keep only the dataset's own positive steps this critic accepts (any critic spec, e.g.
+    /// `gpt-4o`): the paper's GPT-based filtering of positives.
+    #[arg(long, value_name = "SPEC")]
+    pub positive_filter: Option<String>,
+    #[command(flatten)]
+    pub models: ModelArgs,
     /// Seeds of the default simulator run (a count, list or range, as `run --seeds`).
     #[arg(long, default_value = "3")]
     pub sim_seeds: String,

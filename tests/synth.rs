@@ -5,12 +5,14 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod support;
 mod util;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use serde_json::Value;
+use serde_json::{json, Value};
+use support::http_server::{Response, Server};
 use util::{read_json, Sandbox};
 
 fn lines(p: &Path) -> Vec<Value> {
@@ -309,4 +311,115 @@ fn a_bad_record_stops_with_its_file_line_and_field_or_is_skipped_and_counted() {
     assert_eq!(stats["sources"]["scalecua"]["bad_records"], 1);
     assert_eq!(stats["sources"]["scalecua"]["trajectories"], 2);
     assert!(stats["bad_record_examples"][0].as_str().unwrap().contains("line 2"));
+}
+
+#[test]
+fn a_model_annotator_writes_the_rationales_and_conflicting_verdicts_are_dropped() {
+    // The annotator sees the screenshot first, the label and the error kind; it answers in kind,
+    // except that it disagrees with every IEL negative.
+    let server = Server::start(|r| {
+        assert_eq!(r.path, "/v1/chat/completions");
+        let body = r.json();
+        assert!(body["messages"][0]["content"][0]["text"].as_str().unwrap().starts_with("You write the critique a GUI critic model should learn"));
+        let user = &body["messages"][1]["content"];
+        assert_eq!(user[0]["type"], "image_url", "the screenshot comes first");
+        let text = user[1]["text"].as_str().unwrap();
+        let yes = text.contains("is CORRECT") || text.contains("Error kind: IEL");
+        let answer = format!(
+            "The screen shows it.\nVerification: Does this action contribute to the completion of the task? (Yes/No) {}",
+            if yes { "Yes" } else { "No" }
+        );
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": answer}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 900, "completion_tokens": 30}}),
+        )
+    });
+    let sb = Sandbox::new();
+    sim_run(&sb, "r", "1");
+    let spec = format!("openai:annotator@{}", server.url("/v1"));
+    let ran = sb
+        .command(&["-q", "synth", "--from", "run:r", "--out", "c", "--annotator", &spec, "--no-cache", "--json"])
+        .env("OPENAI_API_KEY", "sk-test")
+        .output()
+        .unwrap();
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let report: Value = serde_json::from_slice(&ran.stdout).unwrap();
+    let stats = &report["stats"];
+    assert_eq!(stats["annotator"], spec.as_str());
+    let dropped = stats["discarded"]["annotator_conflict"].as_u64().unwrap_or(0);
+    let all = rows(&sb.path("c"));
+    assert!(dropped > 0 && all.iter().all(|r| r["transform"] != "iel_wrong_element"), "{dropped} dropped");
+    assert!(all.iter().all(|r| r["annotator"] == spec.as_str() && r["rationale"].as_str().unwrap().starts_with("The screen shows it.")));
+    assert!(all.iter().any(|r| r["pred_label"] == false) && all.iter().any(|r| r["pred_label"] == true));
+}
+
+#[test]
+fn a_positive_filter_keeps_only_the_positives_its_critic_accepts() {
+    // The judge accepts every positive except those that terminate.
+    let server = Server::start(|r| {
+        let body = r.json();
+        let text: String = body["messages"][1]["content"].as_array().unwrap().iter().filter_map(|p| p["text"].as_str()).collect();
+        let current = text.split("Current Action:").nth(1).unwrap_or_default();
+        let verdict = if current.contains("terminate") { "No" } else { "Yes" };
+        let answer = format!("Judged.\nVerification: Does this action contribute to the completion of the task? (Yes/No) {verdict}");
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": answer}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
+    });
+    let sb = Sandbox::new();
+    sim_run(&sb, "r", "1");
+    sb.run(&["-q", "synth", "--from", "run:r", "--out", "all"]).expect_code(0);
+    let judge = format!("openai:judge@{}", server.url("/v1"));
+    let ran = sb
+        .command(&["-q", "synth", "--from", "run:r", "--out", "kept", "--positive-filter", &judge, "--no-cache", "--json"])
+        .env("OPENAI_API_KEY", "sk-test")
+        .output()
+        .unwrap();
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let stats = &serde_json::from_slice::<Value>(&ran.stdout).unwrap()["stats"];
+    let terminating = |r: &Value| r["transform"] == "positive" && r["current_action"].as_str().unwrap().contains("terminate");
+    let before = rows(&sb.path("all"));
+    let after = rows(&sb.path("kept"));
+    let dropped = before.iter().filter(|r| terminating(r)).count();
+    assert!(dropped > 0);
+    assert_eq!(stats["discarded"]["positive_filter"].as_u64().unwrap() as usize, dropped);
+    assert!(!after.iter().any(terminating));
+    assert_eq!(after.len(), before.len() - dropped, "only the rejected positives go");
+}
+
+#[test]
+fn omniparser_elements_give_iel_negatives_to_sources_without_element_lists() {
+    // The server answers with OmniParser's real parsed_content_list (the demo notebook's 128
+    // elements, wrapped in the server's response keys: the documented wire format, not the
+    // detector's quality on these screens).
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/datasets");
+    if !shared.is_dir() {
+        assert!(std::env::var_os("CI").is_none(), "SKIPPED: {} is absent", shared.display());
+        eprintln!("SKIPPED: {} is absent", shared.display());
+        return;
+    }
+    let list: Value = serde_json::from_str(&std::fs::read_to_string(shared.join("omniparser/parsed_content_list.json")).unwrap()).unwrap();
+    let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let seen = calls.clone();
+    let server = Server::start(move |r| {
+        assert_eq!((r.method.as_str(), r.path.as_str()), ("POST", "/parse/"));
+        use base64::Engine;
+        let png = base64::engine::general_purpose::STANDARD.decode(r.json()["base64_image"].as_str().unwrap()).unwrap();
+        assert_eq!(image::load_from_memory(&png).unwrap().width(), 1280, "the screenshot itself is sent");
+        seen.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        Response::json(200, &json!({"som_image_base64": "", "parsed_content_list": list.clone(), "latency": 0.5}))
+    });
+    let sb = Sandbox::new();
+    for i in 0..15 {
+        image::RgbImage::from_pixel(1280, 720, image::Rgb([200, 200, 200])).save(sb.path(&format!("{i}.png"))).unwrap();
+    }
+    let source = format!("agentnet:{},images={}", shared.join("agentnet/opencua_cot_generate_raw_example.jsonl").display(), sb.path("").display());
+    sb.run(&["-q", "synth", "--from", &source, "--out", "plain", "--rates", "IEL=1"]).expect_code(0);
+    assert!(rows(&sb.path("plain")).iter().all(|r| r["transform"] != "iel_wrong_element"), "AgentNet has no element lists");
+    let elements = format!("omniparser:{}", server.url(""));
+    sb.run(&["-q", "synth", "--from", &source, "--out", "detected", "--rates", "IEL=1", "--elements", &elements]).expect_code(0);
+    let iel: Vec<Value> = rows(&sb.path("detected")).into_iter().filter(|r| r["transform"] == "iel_wrong_element").collect();
+    assert!(!iel.is_empty());
+    assert!(calls.load(std::sync::atomic::Ordering::SeqCst) > 0);
 }

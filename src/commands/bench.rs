@@ -120,7 +120,7 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
     for s in &bench.skipped {
         eprintln!("  skipped: {}", s.reason);
     }
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("bench-runs").join(chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string()));
+    let out = args.out.clone().unwrap_or_else(|| super::timestamped_dir("bench-runs"));
     let jobs = args.jobs.unwrap_or(8 * cores());
     if jobs == 0 {
         bail!("--jobs must be at least 1");

@@ -34,6 +34,17 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
     }
 }
 
+/// A new directory under `parent` named by the current time (`runs/20261216-134200`), with a
+/// `-2`, `-3`... suffix when one of that second exists.
+pub(crate) fn timestamped_dir(parent: &str) -> std::path::PathBuf {
+    let stamp = chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string();
+    let base = std::path::Path::new(parent).join(&stamp);
+    if !base.exists() {
+        return base;
+    }
+    (2..).map(|n| std::path::Path::new(parent).join(format!("{stamp}-{n}"))).find(|p| !p.exists()).unwrap_or(base)
+}
+
 /// Parse `--seeds`: a count, a list, or a range.
 pub(crate) fn parse_seeds(s: &str) -> Result<Vec<u64>> {
     let s = s.trim();

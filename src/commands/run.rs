@@ -1,6 +1,5 @@
 //! `precritic run`: the main job.
 
-use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 
@@ -24,15 +23,6 @@ pub(crate) fn invocation() -> Invocation {
         cells_planned: 0,
         cells_skipped: 0,
     }
-}
-
-fn default_run_dir() -> PathBuf {
-    let stamp = chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string();
-    let base = Path::new("runs").join(&stamp);
-    if !base.exists() {
-        return base;
-    }
-    (2..).map(|n| Path::new("runs").join(format!("{stamp}-{n}"))).find(|p| !p.exists()).unwrap_or(base)
 }
 
 pub(crate) fn loop_config(args: &RunArgs) -> Result<LoopConfig> {
@@ -101,7 +91,7 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
     };
     plan.validate()?;
 
-    let run_dir = args.run_dir.clone().unwrap_or_else(default_run_dir);
+    let run_dir = args.run_dir.clone().unwrap_or_else(|| super::timestamped_dir("runs"));
     let fresh = Manifest {
         format: MANIFEST_FORMAT.into(),
         format_version: MANIFEST_VERSION,

@@ -12,22 +12,14 @@ use critics::bench::BadRowPolicy;
 use harness::{Action, Environment, TaskInfo};
 use serde::Serialize;
 use serde_json::Value;
-use trainer::synth::annotate::TemplateAnnotator;
+use trainer::synth::annotate::{AnnotationRequest, Annotator, TemplateAnnotator, ANNOTATION_PROMPT};
+use trainer::synth::elements::ElementDetector;
 use trainer::synth::readers::SourceSpec;
 use trainer::synth::transforms::Rates;
-use trainer::synth::{synthesize, SynthOptions};
+use trainer::synth::{synthesize, Models, PositiveFilter, SynthOptions};
 
 use crate::cli::{Cli, Command, OnBadRow, SynthArgs};
 use crate::progress::StageBar;
-
-fn default_out() -> PathBuf {
-    let stamp = chrono::Utc::now().format("%Y%m%d-%H%M%S").to_string();
-    let base = Path::new("synth").join(&stamp);
-    if !base.exists() {
-        return base;
-    }
-    (2..).map(|n| Path::new("synth").join(format!("{stamp}-{n}"))).find(|p| !p.exists()).unwrap_or(base)
-}
 
 /// `--rates OF=1,IESR=0.5,...` over the defaults.
 fn parse_rates(s: &str, iel_per_step: usize) -> Result<Rates> {
@@ -67,11 +59,18 @@ fn default_sim_run(out: &Path, seeds: &str, quiet: bool) -> Result<PathBuf> {
 }
 
 pub(crate) fn synth(args: SynthArgs, quiet: bool) -> Result<ExitCode> {
-    if args.annotator != "template" {
-        bail!("--annotator {:?}: only `template` is available in this version (model annotation through the model client is not built yet)", args.annotator);
-    }
+    let needs_models = args.annotator != "template" || args.positive_filter.is_some();
+    let backends = if needs_models { Some(crate::registry::backends(args.models.config.as_deref(), args.models.no_cache)?) } else { None };
+    let annotator: Box<dyn Annotator> = match (args.annotator.as_str(), &backends) {
+        ("template", _) | (_, None) => Box::new(TemplateAnnotator),
+        (spec, Some(b)) => Box::new(ModelAnnotator::new(spec, b)?),
+    };
+    let filter = match (&args.positive_filter, &backends) {
+        (Some(spec), Some(b)) => Some(CriticFilter::new(spec, b)?),
+        _ => None,
+    };
     let rates = parse_rates(&args.rates, args.iel_per_step)?;
-    let out = args.out.clone().unwrap_or_else(default_out);
+    let out = args.out.clone().unwrap_or_else(|| super::timestamped_dir("synth"));
     let mut sources: Vec<SourceSpec> = args.from.iter().map(|s| SourceSpec::parse(s)).collect::<Result<_, _>>()?;
     if sources.is_empty() {
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -95,12 +94,24 @@ pub(crate) fn synth(args: SynthArgs, quiet: bool) -> Result<ExitCode> {
         renderers: envs::scene_renderer,
     };
     let bar = StageBar::new(quiet);
-    let summary = synthesize(&opts, &TemplateAnnotator, &bar);
+    let detector = match &args.elements {
+        Some(spec) => Some(OmniParser::new(spec)?),
+        None => None,
+    };
+    let models = Models {
+        annotator: annotator.as_ref(),
+        positive_filter: filter.as_ref().map(|f| f as &dyn PositiveFilter),
+        elements: detector.as_ref().map(|d| d as &dyn ElementDetector),
+    };
+    let summary = synthesize(&opts, models, &bar);
     bar.finish();
     let summary = summary?;
     let validation = if args.validate { Some(validate(&out)?) } else { None };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"out": out, "stats": summary.stats, "validation": validation}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({"out": out, "stats": summary.stats, "seconds": summary.seconds, "validation": validation}))?
+        );
     } else {
         print!("{}", trainer::synth::output::render_stats(&summary.stats));
         if let Some(v) = &validation {
@@ -110,6 +121,14 @@ pub(crate) fn synth(args: SynthArgs, quiet: bool) -> Result<ExitCode> {
             "\nwritten to {}: mobile/desktop/web.jsonl + images/ (OS-Critic Bench layout), llamafactory_*.jsonl + dataset_info.json, swift_*.jsonl, stats.md",
             out.display()
         );
+        let t = &summary.seconds;
+        println!(
+            "time: measure {:.1} s (loading screenshots {:.1} s, hashing {:.1} s, over threads), synthesize {:.1} s (transforms {:.1} s, images {:.1} s, annotation {:.1} s), write {:.1} s",
+            t.measure, t.measure_load, t.measure_hash, t.synthesize, t.synthesize_transforms, t.synthesize_images, t.synthesize_annotation, t.write
+        );
+        if let Some(spent) = annotator.spent() {
+            println!("annotation: {spent}");
+        }
         if summary.resumed_trajectories > 0 {
             println!("(resumed: {} trajectories were already done)", summary.resumed_trajectories);
         }
@@ -206,4 +225,221 @@ fn render_validation(v: &Validation) -> String {
         s.push_str(&format!("\n{} rows come from sources the simulator cannot restore.\n", v.not_restorable));
     }
     s
+}
+
+/// Rationales from a model, through the model client (cache, retries with backoff, bounded
+/// concurrency, cost accounting): the prompt is `trainer/src/synth/annotation_prompt.md`, the
+/// screenshot goes first as the critic's does.
+struct ModelAnnotator {
+    spec: String,
+    endpoint: harness::model::Endpoint,
+    generation: harness::model::Generation,
+    client: harness::model::ModelClient,
+    runtime: tokio::runtime::Runtime,
+    spent: std::sync::Mutex<harness::Usage>,
+}
+
+impl ModelAnnotator {
+    fn new(spec_text: &str, backends: &harness::model::Backends) -> Result<ModelAnnotator> {
+        let spec = harness::Spec::parse(spec_text).map_err(|e| anyhow::anyhow!("--annotator: {e}"))?;
+        let Some((_, family, default_model, _, _)) = critics::api::KINDS.iter().find(|k| k.0 == spec.name) else {
+            let names: Vec<&str> = critics::api::KINDS.iter().map(|k| k.0).collect();
+            bail!("--annotator {spec_text:?}: `template`, or a model: {}", names.join(", "));
+        };
+        let generation = harness::model::Generation { temperature: Some(0.2), max_tokens: Some(1024), ..Default::default() };
+        let (endpoint, generation) =
+            harness::model::backends::resolve(&spec, *family, *default_model, &backends.config, harness::model::ImagePolicy::OS_ORACLE_API, generation)
+                .map_err(|e| anyhow::anyhow!("--annotator: {e}"))?;
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+        Ok(ModelAnnotator { spec: spec_text.to_string(), endpoint, generation, client: backends.client.clone(), runtime, spent: Default::default() })
+    }
+}
+
+impl Annotator for ModelAnnotator {
+    fn name(&self) -> String {
+        self.spec.clone()
+    }
+
+    fn annotate(&self, requests: &[AnnotationRequest]) -> Vec<Result<String, trainer::synth::SynthError>> {
+        use harness::model::{ChatMessage, ChatRequest, Part, Role};
+        use trainer::synth::SynthError;
+        let mut tasks = tokio::task::JoinSet::new();
+        for (i, r) in requests.iter().enumerate() {
+            let messages = harness::model::image::prepare(&r.image, r.size, self.endpoint.images).map(|image| {
+                vec![
+                    ChatMessage::text(Role::System, ANNOTATION_PROMPT),
+                    ChatMessage { role: Role::User, content: vec![Part::Image(image), Part::Text(r.user_text())] },
+                ]
+            });
+            let (client, endpoint, generation) = (self.client.clone(), self.endpoint.clone(), self.generation.clone());
+            tasks.spawn_on(
+                async move {
+                    let answer = match messages {
+                        Err(e) => Err(SynthError::Image { what: "a screenshot to annotate".into(), message: e.to_string() }),
+                        Ok(messages) => client
+                            .chat(&endpoint, &ChatRequest { messages, generation }, "synth-annotation")
+                            .await
+                            .map_err(|e| SynthError::Usage(format!("annotation call: {e}"))),
+                    };
+                    (i, answer)
+                },
+                self.runtime.handle(),
+            );
+        }
+        let mut out: Vec<Option<Result<String, SynthError>>> = (0..requests.len()).map(|_| None).collect();
+        self.runtime.block_on(async {
+            while let Some(done) = tasks.join_next().await {
+                match done {
+                    Ok((i, Ok(response))) => {
+                        if let Ok(mut spent) = self.spent.lock() {
+                            *spent += response.usage;
+                        }
+                        out[i] = Some(Ok(response.text));
+                    }
+                    Ok((i, Err(e))) => out[i] = Some(Err(e)),
+                    Err(e) => tracing::error!("an annotation task failed: {e}"),
+                }
+            }
+        });
+        out.into_iter().map(|r| r.unwrap_or_else(|| Err(SynthError::Usage("an annotation task failed".into())))).collect()
+    }
+
+    fn spent(&self) -> Option<String> {
+        let u = self.spent.lock().ok()?;
+        Some(format!("{} calls ({} from the cache), {} tokens, ${:.4} by {}", u.calls, u.cached_calls, u.tokens(), u.cost_usd, self.spec))
+    }
+}
+
+/// The positive filter: a critic judges each positive row as `bench run` would (same context, same
+/// prompt), and a Yes keeps it.
+struct CriticFilter {
+    spec: String,
+    critic: std::sync::Arc<dyn harness::Critic>,
+    runtime: tokio::runtime::Runtime,
+}
+
+impl CriticFilter {
+    fn new(spec: &str, backends: &harness::model::Backends) -> Result<CriticFilter> {
+        let mut critics = crate::registry::critics(spec, backends)?;
+        if critics.len() != 1 {
+            bail!("--positive-filter {spec:?}: name one critic");
+        }
+        let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
+        Ok(CriticFilter { spec: spec.to_string(), critic: critics.remove(0), runtime })
+    }
+}
+
+impl PositiveFilter for CriticFilter {
+    fn name(&self) -> String {
+        self.spec.clone()
+    }
+
+    fn accept(&self, out: &Path, rows: &[Value]) -> Vec<Result<bool, trainer::synth::SynthError>> {
+        use trainer::synth::SynthError;
+        let dims = |img: &str| image::image_dimensions(out.join(img)).map(|(w, h)| harness::Size::new(w, h)).map_err(|e| e.to_string());
+        let contexts: Vec<Result<critics::bench::run::RowContext, SynthError>> = rows
+            .iter()
+            .map(|r| {
+                let platform: harness::Platform = r["domain"].as_str().unwrap_or_default().parse().map_err(SynthError::Usage)?;
+                let origin = critics::bench::dataset::RowOrigin { file: "samples.jsonl", path: out, line: 0 };
+                let row = critics::bench::dataset::parse_row(origin, &r.to_string(), platform, &dims).map_err(|e| SynthError::Usage(e.to_string()))?;
+                critics::bench::run::RowContext::new(&row, out).map_err(|e| SynthError::Usage(e.to_string()))
+            })
+            .collect();
+        let info = self.critic.info();
+        let mut tasks = tokio::task::JoinSet::new();
+        let mut out: Vec<Option<Result<bool, SynthError>>> = (0..rows.len()).map(|_| None).collect();
+        for (i, rc) in contexts.into_iter().enumerate() {
+            let rc = match rc {
+                Ok(rc) => rc,
+                Err(e) => {
+                    out[i] = Some(Err(e));
+                    continue;
+                }
+            };
+            let (critic, info) = (self.critic.clone(), info.clone());
+            tasks.spawn_on(
+                async move {
+                    let ctx = rc.context(&info, harness::rng::derive_seed(&["positive-filter", &rc.recorded.current]));
+                    let verdict = critic.judge(&ctx, &rc.proposal).await.map(|c| c.verdict == harness::Verdict::Yes);
+                    (i, verdict.map_err(|e| SynthError::Usage(format!("the positive filter's critic: {e}"))))
+                },
+                self.runtime.handle(),
+            );
+        }
+        self.runtime.block_on(async {
+            while let Some(done) = tasks.join_next().await {
+                match done {
+                    Ok((i, r)) => out[i] = Some(r),
+                    Err(e) => tracing::error!("a positive-filter task failed: {e}"),
+                }
+            }
+        });
+        out.into_iter().map(|r| r.unwrap_or_else(|| Err(SynthError::Usage("a positive-filter task failed".into())))).collect()
+    }
+}
+
+/// OmniParser V2's server (`omnitool/omniparserserver`): `POST {url}/parse/` with
+/// `{"base64_image": ...}`, answered by `{"som_image_base64", "parsed_content_list", "latency"}`.
+/// Calls time out after 120 s and are retried on connection errors and 5xx with jittered backoff.
+struct OmniParser {
+    spec: String,
+    url: String,
+    http: reqwest::Client,
+    runtime: tokio::runtime::Runtime,
+    backoff: harness::retry::Backoff,
+}
+
+impl OmniParser {
+    fn new(spec: &str) -> Result<OmniParser> {
+        let Some(url) = spec.strip_prefix("omniparser:") else {
+            bail!("--elements {spec:?}: expected omniparser:URL (the OmniParser V2 server, e.g. omniparser:http://127.0.0.1:8000)")
+        };
+        if !(url.starts_with("http://") || url.starts_with("https://")) {
+            bail!("--elements {spec:?}: the URL must start with http:// or https://");
+        }
+        let http = reqwest::Client::builder().timeout(std::time::Duration::from_secs(120)).build()?;
+        let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+        let backoff = harness::retry::Backoff::new(std::time::Duration::from_millis(500), std::time::Duration::from_secs(30));
+        Ok(OmniParser { spec: spec.to_string(), url: url.trim_end_matches('/').to_string(), http, runtime, backoff })
+    }
+}
+
+impl ElementDetector for OmniParser {
+    fn name(&self) -> String {
+        self.spec.clone()
+    }
+
+    fn detect(&self, image: &[u8], size: harness::Size) -> Result<Vec<harness::UiElement>, trainer::synth::SynthError> {
+        use base64::Engine;
+        use trainer::synth::SynthError;
+        let endpoint = format!("{}/parse/", self.url);
+        let body = serde_json::to_vec(&serde_json::json!({"base64_image": base64::engine::general_purpose::STANDARD.encode(image)}))
+            .map_err(|e| SynthError::Usage(e.to_string()))?;
+        let answer: Value = self.runtime.block_on(async {
+            let mut tries = 0u32;
+            loop {
+                let sent = self.http.post(&endpoint).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.clone()).send().await;
+                let retryable = match &sent {
+                    Ok(r) if r.status().is_success() => false,
+                    Ok(r) => r.status().is_server_error() || r.status().as_u16() == 429,
+                    Err(e) => e.is_connect() || e.is_timeout(),
+                };
+                if retryable && tries < 3 {
+                    let after = sent.as_ref().ok().and_then(|r| harness::retry::retry_after(r.headers()));
+                    tokio::time::sleep(self.backoff.delay(tries, after)).await;
+                    tries += 1;
+                    continue;
+                }
+                let response = sent.map_err(|e| SynthError::Usage(format!("{endpoint}: {e}")))?;
+                let status = response.status();
+                if !status.is_success() {
+                    return Err(SynthError::Usage(format!("{endpoint}: HTTP {status}")));
+                }
+                let bytes = response.bytes().await.map_err(|e| SynthError::Usage(format!("{endpoint}: {e}")))?;
+                return serde_json::from_slice::<Value>(&bytes).map_err(|e| SynthError::Usage(format!("{endpoint}: not JSON: {e}")));
+            }
+        })?;
+        trainer::synth::elements::from_omniparser(answer.get("parsed_content_list").unwrap_or(&Value::Null), size, &endpoint)
+    }
 }

@@ -35,8 +35,11 @@ pub struct AnnotationRequest {
     pub error: Option<ErrorType>,
     /// Why.
     pub cause: String,
-    /// The screenshot, encoded (PNG or JPEG).
+    /// The screenshot, encoded (PNG or JPEG); empty for annotators that do not look (the
+    /// template).
     pub image: Vec<u8>,
+    /// Its size.
+    pub size: harness::Size,
 }
 
 impl AnnotationRequest {
@@ -65,8 +68,16 @@ impl AnnotationRequest {
 pub trait Annotator: Send + Sync {
     /// What outputs record as `annotator` (`template`, or the model spec).
     fn name(&self) -> String;
+    /// Whether it looks at the screenshot (the pipeline loads it only then).
+    fn needs_images(&self) -> bool {
+        true
+    }
     /// One rationale (or error) per request, in order.
     fn annotate(&self, requests: &[AnnotationRequest]) -> Vec<Result<String, SynthError>>;
+    /// What it has spent so far (calls, tokens, cost), for a summary line; `None` when free.
+    fn spent(&self) -> Option<String> {
+        None
+    }
 }
 
 /// Deterministic rationales from the error type and cause.
@@ -76,6 +87,10 @@ pub struct TemplateAnnotator;
 impl Annotator for TemplateAnnotator {
     fn name(&self) -> String {
         "template".into()
+    }
+
+    fn needs_images(&self) -> bool {
+        false
     }
 
     fn annotate(&self, requests: &[AnnotationRequest]) -> Vec<Result<String, SynthError>> {

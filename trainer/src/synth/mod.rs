@@ -22,6 +22,7 @@
 //! are excluded unless `allow_test_splits`, and the stats count them.
 
 pub mod annotate;
+pub mod elements;
 pub mod output;
 pub mod phash;
 pub mod readers;
@@ -115,6 +116,37 @@ pub struct SynthOptions {
     pub dedup: bool,
     /// Renders scene screenshots of run directories.
     pub renderers: SceneRenderers,
+}
+
+/// The models a synthesis may call, each optional but the annotator.
+#[derive(Clone, Copy)]
+pub struct Models<'a> {
+    /// Writes the rationales.
+    pub annotator: &'a dyn Annotator,
+    /// Filters the dataset's positives.
+    pub positive_filter: Option<&'a dyn PositiveFilter>,
+    /// Detects elements where a step has none.
+    pub elements: Option<&'a dyn elements::ElementDetector>,
+}
+
+impl std::fmt::Debug for Models<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Models")
+            .field("annotator", &self.annotator.name())
+            .field("positive_filter", &self.positive_filter.map(|p| p.name()))
+            .field("elements", &self.elements.map(|e| e.name()))
+            .finish()
+    }
+}
+
+/// Keeps only the positives a judge accepts (the paper's GPT-based filtering of positives): it
+/// gets the dataset's own positive steps as finished rows (OS-Critic Bench fields, images already
+/// under the output directory) and answers, per row, whether to keep it.
+pub trait PositiveFilter: Send + Sync {
+    /// The judge's spec, recorded in the settings.
+    fn name(&self) -> String;
+    /// One answer per row, in order.
+    fn accept(&self, out: &Path, rows: &[serde_json::Value]) -> Vec<Result<bool, SynthError>>;
 }
 
 /// Where the work is, for progress bars.
@@ -279,11 +311,63 @@ pub struct SynthSummary {
     pub stats: output::Stats,
     /// Trajectories already done by an earlier, interrupted run.
     pub resumed_trajectories: usize,
+    /// Where the time went (never written to the output directory, whose bytes depend only on
+    /// the inputs).
+    pub seconds: Timings,
+}
+
+/// Seconds per stage.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Timings {
+    /// Pass one, wall clock.
+    pub measure: f64,
+    /// Of which loading (rendering, decoding) screenshots, summed over threads.
+    pub measure_load: f64,
+    /// Of which hashing and change measurement, summed over threads.
+    pub measure_hash: f64,
+    /// Pass two, wall clock.
+    pub synthesize: f64,
+    /// Of which transforms and the donor search.
+    pub synthesize_transforms: f64,
+    /// Of which loading and storing screenshots.
+    pub synthesize_images: f64,
+    /// Of which annotation.
+    pub synthesize_annotation: f64,
+    /// Writing the derived outputs.
+    pub write: f64,
+}
+
+/// Time accumulated across threads, in nanoseconds.
+#[derive(Debug, Default)]
+struct Clock(std::sync::atomic::AtomicU64);
+
+impl Clock {
+    fn time<T>(&self, f: impl FnOnce() -> T) -> T {
+        let start = std::time::Instant::now();
+        let out = f();
+        self.0.fetch_add(start.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
+        out
+    }
+
+    fn seconds(&self) -> f64 {
+        self.0.load(std::sync::atomic::Ordering::Relaxed) as f64 / 1e9
+    }
+}
+
+#[derive(Debug, Default)]
+struct Clocks {
+    load: Clock,
+    hash: Clock,
+    transforms: Clock,
+    images: Clock,
+    annotation: Clock,
 }
 
 /// The settings that must not change between an interrupted run and its resumption.
-fn settings_json(opts: &SynthOptions, annotator: &str) -> serde_json::Value {
+fn settings_json(opts: &SynthOptions, models: Models<'_>) -> serde_json::Value {
     serde_json::json!({
+        "positive_filter": models.positive_filter.map(|f| f.name()),
+        "elements": models.elements.map(|e| e.name()),
         "format": "precritic-synth",
         "format_version": 1,
         "sources": opts.sources.iter().map(|s| s.to_string()).collect::<Vec<_>>(),
@@ -294,11 +378,11 @@ fn settings_json(opts: &SynthOptions, annotator: &str) -> serde_json::Value {
         "validation_fraction": opts.validation_fraction,
         "allow_test_splits": opts.allow_test_splits,
         "dedup": opts.dedup,
-        "annotator": annotator,
+        "annotator": models.annotator.name(),
     })
 }
 
-fn check_settings(opts: &SynthOptions, annotator: &str) -> Result<(), SynthError> {
+fn check_settings(opts: &SynthOptions, models: Models<'_>) -> Result<(), SynthError> {
     if !(0.0..=1.0).contains(&opts.validation_fraction) {
         return Err(SynthError::Usage("--validation-fraction must be between 0 and 1".into()));
     }
@@ -311,7 +395,7 @@ fn check_settings(opts: &SynthOptions, annotator: &str) -> Result<(), SynthError
         return Err(SynthError::Usage("no sources: give --from KIND:PATH".into()));
     }
     let path = opts.out.join("synth.json");
-    let wanted = settings_json(opts, annotator);
+    let wanted = settings_json(opts, models);
     if path.exists() {
         let text = std::fs::read_to_string(&path).map_err(|e| SynthError::io(&path, e))?;
         let had: serde_json::Value =
@@ -341,15 +425,29 @@ fn diff_keys(a: &serde_json::Value, b: &serde_json::Value) -> String {
 }
 
 /// Run the pipeline.
-pub fn synthesize(opts: &SynthOptions, annotator: &dyn Annotator, progress: &dyn Progress) -> Result<SynthSummary, SynthError> {
+pub fn synthesize(opts: &SynthOptions, models: Models<'_>, progress: &dyn Progress) -> Result<SynthSummary, SynthError> {
     std::fs::create_dir_all(&opts.out).map_err(|e| SynthError::io(&opts.out, e))?;
-    check_settings(opts, &annotator.name())?;
+    check_settings(opts, models)?;
     let loader = ImageLoader::new(opts.renderers);
-    let facts = measure_pass(opts, &loader, progress)?;
-    let resumed = synthesize_pass(opts, &loader, &facts, annotator, progress)?;
+    let clocks = Clocks::default();
+    let started = std::time::Instant::now();
+    let facts = measure_pass(opts, &loader, &clocks, progress)?;
+    let measured = started.elapsed().as_secs_f64();
+    let resumed = synthesize_pass(opts, &loader, &facts, models, &clocks, progress)?;
+    let synthesized = started.elapsed().as_secs_f64();
     progress.stage("write", None);
-    let stats = output::write_all(&opts.out, &facts, &annotator.name())?;
-    Ok(SynthSummary { out: opts.out.clone(), stats, resumed_trajectories: resumed })
+    let stats = output::write_all(&opts.out, &facts, &models.annotator.name())?;
+    let seconds = Timings {
+        measure: measured,
+        measure_load: clocks.load.seconds(),
+        measure_hash: clocks.hash.seconds(),
+        synthesize: synthesized - measured,
+        synthesize_transforms: clocks.transforms.seconds(),
+        synthesize_images: clocks.images.seconds(),
+        synthesize_annotation: clocks.annotation.seconds(),
+        write: started.elapsed().as_secs_f64() - synthesized,
+    };
+    Ok(SynthSummary { out: opts.out.clone(), stats, resumed_trajectories: resumed, seconds })
 }
 
 fn parse_line<T: for<'de> Deserialize<'de>>(path: &Path) -> impl Fn(usize, &str) -> Result<T, harness::Error> + '_ {
@@ -363,7 +461,7 @@ fn parse_line<T: for<'de> Deserialize<'de>>(path: &Path) -> impl Fn(usize, &str)
 }
 
 /// Pass one: measure every trajectory (resuming after the last one recorded).
-fn measure_pass(opts: &SynthOptions, loader: &ImageLoader, progress: &dyn Progress) -> Result<Vec<FactsLine>, SynthError> {
+fn measure_pass(opts: &SynthOptions, loader: &ImageLoader, clocks: &Clocks, progress: &dyn Progress) -> Result<Vec<FactsLine>, SynthError> {
     let path = opts.out.join("facts.jsonl");
     let (log, existing) = AppendLog::open(&path, true, parse_line::<FactsLine>(&path))?;
     let mut facts = existing.records;
@@ -379,7 +477,7 @@ fn measure_pass(opts: &SynthOptions, loader: &ImageLoader, progress: &dyn Progre
         while reader.peek().is_some() {
             let batch: Vec<(usize, Result<readers::ReadTrajectory, SynthError>)> = reader.by_ref().take(BATCH).collect();
             let measured: Vec<(usize, Result<Facts, SynthError>)> =
-                batch.into_par_iter().map(|(ordinal, item)| (ordinal, measure_item(item, loader, opts))).collect();
+                batch.into_par_iter().map(|(ordinal, item)| (ordinal, measure_item(item, loader, clocks, opts))).collect();
             for (ordinal, found) in measured {
                 progress.advance();
                 let found = match found {
@@ -400,20 +498,20 @@ fn measure_pass(opts: &SynthOptions, loader: &ImageLoader, progress: &dyn Progre
     Ok(facts)
 }
 
-fn measure_item(item: Result<readers::ReadTrajectory, SynthError>, loader: &ImageLoader, opts: &SynthOptions) -> Result<Facts, SynthError> {
+fn measure_item(item: Result<readers::ReadTrajectory, SynthError>, loader: &ImageLoader, clocks: &Clocks, opts: &SynthOptions) -> Result<Facts, SynthError> {
     let read = item?;
     let t = read.trajectory;
     Ok(match t.provenance.split.as_deref() {
         Some(split @ "test") if !opts.allow_test_splits => Facts::Excluded { key: t.key(), dataset: t.provenance.dataset.clone(), split: split.to_string() },
-        _ => Facts::Trajectory(measure(&t, read.truncated, loader, opts)?),
+        _ => Facts::Trajectory(measure(&t, read.truncated, loader, clocks, opts)?),
     })
 }
 
-fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, opts: &SynthOptions) -> Result<TrajFacts, SynthError> {
+fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, clocks: &Clocks, opts: &SynthOptions) -> Result<TrajFacts, SynthError> {
     let measure_one = |r: &ImageRef| -> Result<phash::Measured, SynthError> {
-        let shot = loader.load(r)?;
-        let png = shot.png().map_err(|m| SynthError::Image { what: r.id(), message: m })?;
-        phash::measure(png).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
+        let shot = clocks.load.time(|| loader.load(r))?;
+        let png = clocks.load.time(|| shot.png().map(<[u8]>::to_vec)).map_err(|m| SynthError::Image { what: r.id(), message: m })?;
+        clocks.hash.time(|| phash::measure(&png)).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
     };
     // Consecutive screens with one content id (a step that changed nothing, in a run directory)
     // are measured once: their change is exactly zero.
@@ -432,7 +530,7 @@ fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, opts
         }
         let m = measure_one(r)?;
         if let Some((_, p)) = &prev {
-            changes[i - 1] = Some(phash::changed_fraction(p, &m));
+            changes[i - 1] = Some(clocks.hash.time(|| phash::changed_fraction(p, &m)));
         }
         measured.push((m.hash, m.size));
         prev = Some((r, m));
@@ -555,9 +653,11 @@ fn synthesize_pass(
     opts: &SynthOptions,
     loader: &ImageLoader,
     facts: &[FactsLine],
-    annotator: &dyn Annotator,
+    models: Models<'_>,
+    clocks: &Clocks,
     progress: &dyn Progress,
 ) -> Result<usize, SynthError> {
+    let annotator = models.annotator;
     let path = opts.out.join("samples.jsonl");
     let (log, existing) = AppendLog::open(&path, true, parse_line::<SampleLineHead>(&path))?;
     let mut seen: HashSet<String> = HashSet::new();
@@ -590,7 +690,10 @@ fn synthesize_pass(
             if done.contains(&(si, ordinal)) {
                 continue;
             }
-            let t = item?.trajectory;
+            let mut t = item?.trajectory;
+            if let Some(detector) = models.elements {
+                clocks.images.time(|| detect_elements(&mut t, detector, loader))?;
+            }
             if t.key() != tf.key {
                 return Err(SynthError::Usage(format!(
                     "{}: source {spec} changed since it was measured (record {ordinal} was {}, is {}): use a new --out",
@@ -599,7 +702,7 @@ fn synthesize_pass(
                     t.key()
                 )));
             }
-            let candidates = synthesize_trajectory(&t, tf, &donors, opts);
+            let candidates = clocks.transforms.time(|| synthesize_trajectory(&t, tf, &donors, opts));
             let mut discarded: BTreeMap<&'static str, usize> = BTreeMap::new();
             let mut kept: Vec<(Synthesized, String, Vec<String>, String)> = Vec::new();
             for c in candidates {
@@ -619,23 +722,38 @@ fn synthesize_pass(
                 seen.insert(key.clone());
                 kept.push((c, key, history, current));
             }
-            let model = annotator.name() != "template";
+            let model = annotator.needs_images();
+            // Screens not stored yet (or all, for a model that looks) are loaded in parallel.
+            let wanted: Vec<&ImageRef> = {
+                let mut seen_here = HashSet::new();
+                kept.iter()
+                    .map(|(c, ..)| &c.screen.image)
+                    .filter(|r| (model || images.stored(&t.provenance.dataset, r).is_none()) && seen_here.insert(r.id()))
+                    .collect()
+            };
+            let loaded: HashMap<String, Vec<u8>> = clocks.images.time(|| {
+                wanted
+                    .par_iter()
+                    .map(|r| -> Result<(String, Vec<u8>), SynthError> {
+                        let shot = loader.load(r)?;
+                        Ok((r.id(), shot.png().map_err(|m| SynthError::Image { what: r.id(), message: m })?.to_vec()))
+                    })
+                    .collect::<Result<_, _>>()
+            })?;
             let mut requests = Vec::with_capacity(kept.len());
             let mut images_of = Vec::with_capacity(kept.len());
             for (c, _, history, current) in &kept {
                 // A screen is loaded once: to store it, or for a model annotator to see it.
-                let (image, bytes) = match (images.stored(&t.provenance.dataset, &c.screen.image), model) {
-                    (Some(rel), false) => (rel, Vec::new()),
-                    (stored, _) => {
-                        let shot = loader.load(&c.screen.image)?;
-                        let bytes = shot.png().map_err(|m| SynthError::Image { what: c.screen.image.id(), message: m })?.to_vec();
-                        let rel = match stored {
-                            Some(rel) => rel,
-                            None => images.store(&t.provenance.dataset, &c.screen.image, &bytes)?,
-                        };
-                        (rel, if model { bytes } else { Vec::new() })
-                    }
-                };
+                let (image, bytes) = clocks.images.time(|| -> Result<(String, Vec<u8>), SynthError> {
+                    let id = c.screen.image.id();
+                    let bytes = loaded.get(&id);
+                    let rel = match (images.stored(&t.provenance.dataset, &c.screen.image), bytes) {
+                        (Some(rel), _) => rel,
+                        (None, Some(b)) => images.store(&t.provenance.dataset, &c.screen.image, b)?,
+                        (None, None) => return Err(SynthError::Image { what: id, message: "was not loaded".into() }),
+                    };
+                    Ok((rel, if model { bytes.cloned().unwrap_or_default() } else { Vec::new() }))
+                })?;
                 images_of.push(image);
                 requests.push(AnnotationRequest {
                     platform: t.platform,
@@ -647,9 +765,10 @@ fn synthesize_pass(
                     error: c.error,
                     cause: c.cause.clone(),
                     image: bytes,
+                    size: c.screen.size,
                 });
             }
-            let rationales = annotator.annotate(&requests);
+            let rationales = clocks.annotation.time(|| annotator.annotate(&requests));
             let mut rows = Vec::with_capacity(kept.len());
             for (((c, key, history, current), image), rationale) in kept.into_iter().zip(images_of).zip(rationales) {
                 let rationale = match rationale {
@@ -666,10 +785,67 @@ fn synthesize_pass(
                 }
                 rows.push(output::row(&t, tf, &c, &output::RowParts { dedup_key: key, history, current, image, rationale, annotator: annotator.name() }));
             }
+            if let Some(filter) = models.positive_filter {
+                rows = clocks.annotation.time(|| filter_positives(filter, &opts.out, rows, &mut discarded, progress));
+            }
             log.append(&SampleLine { source: si, ordinal, key: &tf.key, samples: rows, discarded }, true)?;
         }
     }
     Ok(resumed)
+}
+
+/// Detected elements for the steps IEL can use (positive, pointed actions): where the step has a
+/// metadata list, only the detections it confirms.
+fn detect_elements(t: &mut Trajectory, detector: &dyn elements::ElementDetector, loader: &ImageLoader) -> Result<(), SynthError> {
+    for i in 0..t.steps.len() {
+        if !t.is_positive(i) || t.steps[i].action.point().is_none() || t.steps[i].detected.is_some() {
+            continue;
+        }
+        let step = &t.steps[i];
+        let shot = loader.load(&step.image)?;
+        let png = shot.png().map_err(|m| SynthError::Image { what: step.image.id(), message: m })?;
+        let found = detector.detect(png, step.size)?;
+        let detected = match &step.elements {
+            Some(meta) => elements::keep_confirmed(meta, found),
+            None => found,
+        };
+        t.steps[i].detected = Some(detected);
+    }
+    Ok(())
+}
+
+/// Drop the dataset's own positives the judge rejects (a failed judgement drops the row too, and
+/// is counted apart).
+fn filter_positives(
+    filter: &dyn PositiveFilter,
+    out: &Path,
+    rows: Vec<serde_json::Value>,
+    discarded: &mut BTreeMap<&'static str, usize>,
+    progress: &dyn Progress,
+) -> Vec<serde_json::Value> {
+    let is_positive = |r: &serde_json::Value| r.get("transform").and_then(|t| t.as_str()) == Some("positive");
+    let judged: Vec<serde_json::Value> = rows.iter().filter(|r| is_positive(r)).cloned().collect();
+    let mut answers = filter.accept(out, &judged).into_iter();
+    rows.into_iter()
+        .filter(|r| {
+            if !is_positive(r) {
+                return true;
+            }
+            match answers.next() {
+                Some(Ok(true)) => true,
+                Some(Ok(false)) => {
+                    *discarded.entry("positive_filter").or_insert(0) += 1;
+                    false
+                }
+                Some(Err(e)) => {
+                    progress.note(&format!("positive filter: {e}"));
+                    *discarded.entry("positive_filter_error").or_insert(0) += 1;
+                    false
+                }
+                None => false,
+            }
+        })
+        .collect()
 }
 
 /// The history as the critic prompt quotes it: the actions in the smart-resized pixels of the

@@ -1,7 +1,7 @@
 //! Perceptual hashes of screenshots and the nearest-neighbour index IESR retrieves from.
 //!
 //! [`phash`] is `imagehash.phash` (hash_size 8, highfreq_factor 4): Pillow's `L` conversion
-//! (ITU-R 601-2 luma in Pillow's fixed point), a Lanczos resize to 32x32 (Pillow's scheme, the
+//! (ITU-R 601-2 luma in Pillow's fixed point, alpha ignored), a Lanczos resize to 32x32 (Pillow's scheme, the
 //! resampler screenshots already use), a 2-D DCT-II, the 8x8 lowest frequencies compared with
 //! their median; bit 63 is the first coefficient, as `str(imagehash)` prints it. Goldens made by
 //! `imagehash` itself are checked in `trainer/tests/phash_parity.rs`.
@@ -25,14 +25,50 @@ pub struct Measured {
 }
 
 /// Pillow's RGB → L: `(R*19595 + G*38470 + B*7471 + 0x8000) >> 16`.
-fn luma_of(rgbx: &[u8]) -> Vec<u8> {
-    rgbx.chunks_exact(4).map(|p| ((u32::from(p[0]) * 19595 + u32::from(p[1]) * 38470 + u32::from(p[2]) * 7471 + 0x8000) >> 16) as u8).collect()
+fn l24(r: u8, g: u8, b: u8) -> u8 {
+    ((u32::from(r) * 19595 + u32::from(g) * 38470 + u32::from(b) * 7471 + 0x8000) >> 16) as u8
+}
+
+/// Decode straight to Pillow's `L`: 8-bit palettes through a 256-entry table, RGB(A) by `l24`,
+/// grey as is; alpha is ignored, as Pillow's conversion ignores it. Other layouts (and other
+/// formats) go through the RGB decoder.
+pub fn decode_luma(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
+    if bytes.starts_with(b"\x89PNG") {
+        let mut d = png::Decoder::new(std::io::Cursor::new(bytes));
+        d.set_transformations(png::Transformations::STRIP_16);
+        let mut reader = d.read_info().map_err(|e| ImageError(e.to_string()))?;
+        let (color, depth) = reader.output_color_type();
+        if depth == png::BitDepth::Eight {
+            let lut: Option<Vec<u8>> = reader.info().palette.as_ref().map(|p| {
+                let mut lut = vec![0u8; 256];
+                for (i, c) in p.chunks_exact(3).take(256).enumerate() {
+                    lut[i] = l24(c[0], c[1], c[2]);
+                }
+                lut
+            });
+            let len = reader.output_buffer_size().ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
+            let mut buf = vec![0u8; len];
+            let info = reader.next_frame(&mut buf).map_err(|e| ImageError(e.to_string()))?;
+            buf.truncate(info.buffer_size());
+            let size = Size::new(info.width, info.height);
+            let luma = match (color, lut) {
+                (png::ColorType::Indexed, Some(lut)) => buf.iter().map(|&i| lut[usize::from(i)]).collect(),
+                (png::ColorType::Rgb, _) => buf.chunks_exact(3).map(|p| l24(p[0], p[1], p[2])).collect(),
+                (png::ColorType::Rgba, _) => buf.chunks_exact(4).map(|p| l24(p[0], p[1], p[2])).collect(),
+                (png::ColorType::Grayscale, _) => buf,
+                (png::ColorType::GrayscaleAlpha, _) => buf.chunks_exact(2).map(|p| p[0]).collect(),
+                (png::ColorType::Indexed, None) => return Err(ImageError("a palette PNG without a palette".into())),
+            };
+            return Ok((luma, size));
+        }
+    }
+    let (rgbx, size) = decode_rgbx(bytes)?;
+    Ok((rgbx.chunks_exact(4).map(|p| l24(p[0], p[1], p[2])).collect(), size))
 }
 
 /// Decode an image and measure it.
 pub fn measure(bytes: &[u8]) -> Result<Measured, ImageError> {
-    let (rgbx, size) = decode_rgbx(bytes)?;
-    let luma = luma_of(&rgbx);
+    let (luma, size) = decode_luma(bytes)?;
     let hash = phash_of_luma(&luma, size)?;
     Ok(Measured { hash, luma, size })
 }
@@ -46,8 +82,13 @@ const SIDE: usize = 32;
 const LOW: usize = 8;
 
 /// DCT-II basis, `cos(pi * k * (2n + 1) / 2N)` for the 8 lowest k (scipy's unnormalised DCT
-/// differs by a factor 2 that the median comparison does not see).
-fn basis() -> [[f64; SIDE]; LOW] {
+/// differs by a factor 2 that the median comparison does not see), computed once.
+fn basis() -> &'static [[f64; SIDE]; LOW] {
+    static BASIS: std::sync::OnceLock<[[f64; SIDE]; LOW]> = std::sync::OnceLock::new();
+    BASIS.get_or_init(make_basis)
+}
+
+fn make_basis() -> [[f64; SIDE]; LOW] {
     let mut b = [[0.0; SIDE]; LOW];
     for (k, row) in b.iter_mut().enumerate() {
         for (n, v) in row.iter_mut().enumerate() {
@@ -94,36 +135,52 @@ pub fn distance(a: u64, b: u64) -> u32 {
     (a ^ b).count_ones()
 }
 
-/// Exact radius search over many hashes (multi-index hashing).
+/// Exact radius search over many hashes (multi-index hashing, Norouzi et al.).
+///
+/// The 64 bits are cut into four 16-bit chunks. If two hashes are within r bits, one of their
+/// chunks differs by at most ⌊r/4⌋ bits (pigeonhole), so a query probes, in each chunk's table,
+/// every value within ⌊r/4⌋ bits of its own chunk (137 values for r = 8) and verifies the few
+/// hashes found there. Tables are flat (offsets + indices), so 300k hashes take about 6 MB.
 #[derive(Debug, Clone)]
 pub struct HashIndex {
     hashes: Vec<u64>,
     radius: u32,
-    /// (shift, bits) of each chunk.
-    chunks: Vec<(u32, u32)>,
-    /// Per chunk: for each chunk value, the hashes having it.
-    tables: Vec<Vec<Vec<u32>>>,
+    /// Per chunk: `starts[v]..starts[v + 1]` indexes `members` for chunk value v.
+    starts: Vec<Vec<u32>>,
+    members: Vec<Vec<u32>>,
+    /// XOR masks of up to ⌊r/4⌋ bits within 16.
+    probes: Vec<u16>,
 }
 
+const CHUNKS: u32 = 4;
+
 impl HashIndex {
-    /// Index `hashes` for searches within `radius` bits (at most 15, where chunks stay ≥ 4 bits).
+    /// Index `hashes` for searches within `radius` bits (at most 15).
     pub fn new(hashes: Vec<u64>, radius: u32) -> HashIndex {
         let radius = radius.min(15);
-        let m = radius + 1;
-        let mut chunks = Vec::with_capacity(m as usize);
-        let mut shift = 0;
-        for i in 0..m {
-            let bits = 64 / m + u32::from(i < 64 % m);
-            chunks.push((shift, bits));
-            shift += bits;
-        }
-        let mut tables: Vec<Vec<Vec<u32>>> = chunks.iter().map(|&(_, bits)| vec![Vec::new(); 1usize << bits]).collect();
-        for (i, &h) in hashes.iter().enumerate() {
-            for (t, &(shift, bits)) in tables.iter_mut().zip(&chunks) {
-                t[chunk(h, shift, bits)].push(i as u32);
+        let per_chunk = radius / CHUNKS;
+        let probes: Vec<u16> = (0..=u16::MAX).filter(|m| m.count_ones() <= per_chunk).collect();
+        let mut starts = Vec::with_capacity(CHUNKS as usize);
+        let mut members = Vec::with_capacity(CHUNKS as usize);
+        for c in 0..CHUNKS {
+            let mut counts = vec![0u32; (1 << 16) + 1];
+            for &h in &hashes {
+                counts[chunk(h, c) + 1] += 1;
             }
+            for v in 0..(1 << 16) {
+                counts[v + 1] += counts[v];
+            }
+            let mut fill = counts.clone();
+            let mut m = vec![0u32; hashes.len()];
+            for (i, &h) in hashes.iter().enumerate() {
+                let slot = &mut fill[chunk(h, c)];
+                m[*slot as usize] = i as u32;
+                *slot += 1;
+            }
+            starts.push(counts);
+            members.push(m);
         }
-        HashIndex { hashes, radius, chunks, tables }
+        HashIndex { hashes, radius, starts, members, probes }
     }
 
     /// How many hashes it holds.
@@ -144,11 +201,16 @@ impl HashIndex {
     /// Every (index, distance) within the index's radius of `query`, nearest first (ties by index).
     pub fn within(&self, query: u64) -> Vec<(u32, u32)> {
         let mut out = Vec::new();
-        for (t, &(shift, bits)) in self.tables.iter().zip(&self.chunks) {
-            for &i in &t[chunk(query, shift, bits)] {
-                let d = distance(query, self.hashes[i as usize]);
-                if d <= self.radius {
-                    out.push((i, d));
+        for c in 0..CHUNKS as usize {
+            let q = chunk(query, c as u32);
+            for &mask in &self.probes {
+                let v = q ^ usize::from(mask);
+                let (a, b) = (self.starts[c][v] as usize, self.starts[c][v + 1] as usize);
+                for &i in &self.members[c][a..b] {
+                    let d = distance(query, self.hashes[i as usize]);
+                    if d <= self.radius {
+                        out.push((i, d));
+                    }
                 }
             }
         }
@@ -166,8 +228,8 @@ impl HashIndex {
     }
 }
 
-fn chunk(h: u64, shift: u32, bits: u32) -> usize {
-    ((h >> shift) & ((1u64 << bits) - 1)) as usize
+fn chunk(h: u64, c: u32) -> usize {
+    ((h >> (16 * c)) & 0xffff) as usize
 }
 
 #[cfg(test)]

@@ -148,6 +148,9 @@ pub struct TrajStep {
     pub size: Size,
     /// The UI-element list, where the dataset has one (bounds in pixels of `size`).
     pub elements: Option<Vec<UiElement>>,
+    /// Elements a detector found (`--elements omniparser:URL`), already confirmed against
+    /// `elements` where those exist; IEL draws its wrong elements from these when present.
+    pub detected: Option<Vec<UiElement>>,
     /// The action, in pixels of `size`.
     pub action: Action,
     /// The dataset's step-level instruction, if it has one.

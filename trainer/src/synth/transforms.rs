@@ -371,11 +371,17 @@ pub fn element_localizations(t: &Trajectory, rates: &Rates, rng: &mut Rng) -> Ve
     let mut out = Vec::new();
     for i in (0..t.steps.len()).filter(|&i| t.is_positive(i)) {
         let step = &t.steps[i];
-        let (Some(p), Some(elements)) = (step.action.point(), step.elements.as_deref()) else { continue };
+        // Wrong elements come from the detector's list where there is one, the target from the
+        // metadata where there is one.
+        let Some(p) = step.action.point() else { continue };
+        let (Some(elements), Some(known)) = (step.detected.as_deref().or(step.elements.as_deref()), step.elements.as_deref().or(step.detected.as_deref()))
+        else {
+            continue;
+        };
         if !is_pointed(&step.action) {
             continue;
         }
-        let target = target_element(elements, p);
+        let target = target_element(known, p);
         let screen = Rect::from_xywh(0, 0, step.size.width as i32, step.size.height as i32);
         let mut cells: [Vec<&UiElement>; 4] = Default::default();
         for e in elements {
@@ -509,6 +515,7 @@ mod tests {
             step_instruction: None,
             thought: None,
             acceptable: None,
+            detected: None,
         }
     }
 

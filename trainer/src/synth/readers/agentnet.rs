@@ -86,6 +86,7 @@ fn read_record(file: &Path, record: &str, text: &str, image_dirs: &[PathBuf]) ->
             step_instruction: text("action"),
             thought: text("thought"),
             acceptable: None,
+            detected: None,
         });
     }
     // The next step's reflection judges this one.

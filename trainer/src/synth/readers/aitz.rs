@@ -166,6 +166,7 @@ fn read_episode(root: &Path, file: &Path) -> Result<ReadTrajectory, SynthError> 
             step_instruction: step.get("coat_action_desc").and_then(Value::as_str).map(str::to_string),
             thought: step.get("coat_action_think").and_then(Value::as_str).map(str::to_string),
             acceptable: None,
+            detected: None,
         });
     }
     let completes = out.last().is_some_and(|s| s.action.terminate_status() == Some(TerminateStatus::Success));

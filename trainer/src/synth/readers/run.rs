@@ -43,6 +43,7 @@ pub fn open(path: &Path, loader: &ImageLoader) -> Result<Reader, SynthError> {
                 step_instruction: None,
                 thought: executed.proposal.thought.clone(),
                 acceptable: executed.label.as_ref().map(|l| l.acceptable),
+                detected: None,
             });
         }
         // The final screen follows the last step only when no step was cut.

@@ -117,6 +117,7 @@ fn read_row(file: &Path, line: usize, text: &str, root: &Path, platform: Platfor
             step_instruction: tagged(gpt, "operation").map(str::to_string),
             thought: tagged(gpt, "think").map(str::to_string),
             acceptable: None,
+            detected: None,
         })
         .into_iter()
         .collect();
