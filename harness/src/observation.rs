@@ -251,6 +251,25 @@ fn yes() -> bool {
 }
 
 impl UiElement {
+    /// An element of a detector's or an OCR pass's list (no accessibility state): enabled, not
+    /// editable, focused, checked, scrollable or modal.
+    pub fn detected(id: impl Into<String>, role: impl Into<String>, text: impl Into<String>, bounds: Rect, clickable: bool) -> Self {
+        UiElement {
+            id: id.into(),
+            role: role.into(),
+            text: text.into(),
+            bounds,
+            clickable,
+            editable: false,
+            focused: false,
+            enabled: true,
+            checked: None,
+            scrollable: false,
+            scroll: None,
+            modal: false,
+        }
+    }
+
     /// True when the element takes pointer input: enabled and clickable or editable.
     pub fn is_interactive(&self) -> bool {
         self.enabled && (self.clickable || self.editable)

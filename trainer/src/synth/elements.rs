@@ -50,20 +50,9 @@ pub fn from_omniparser(list: &Value, size: Size, what: &str) -> Result<Vec<UiEle
         }
         let kind = e.get("type").and_then(Value::as_str).unwrap_or("icon");
         let interactive = e.get("interactivity").and_then(Value::as_bool).unwrap_or(kind == "icon");
-        out.push(UiElement {
-            id: format!("omniparser{i}"),
-            role: kind.to_string(),
-            text: e.get("content").and_then(Value::as_str).unwrap_or_default().trim().to_string(),
-            bounds: Rect { left: (x1 * w).round() as i32, top: (y1 * h).round() as i32, right: (x2 * w).round() as i32, bottom: (y2 * h).round() as i32 },
-            clickable: interactive,
-            editable: false,
-            focused: false,
-            enabled: true,
-            checked: None,
-            scrollable: false,
-            scroll: None,
-            modal: false,
-        });
+        let bounds = Rect { left: (x1 * w).round() as i32, top: (y1 * h).round() as i32, right: (x2 * w).round() as i32, bottom: (y2 * h).round() as i32 };
+        let text = e.get("content").and_then(Value::as_str).unwrap_or_default().trim();
+        out.push(UiElement::detected(format!("omniparser{i}"), kind, text, bounds, interactive));
     }
     Ok(out)
 }

@@ -82,21 +82,10 @@ fn elements(step: &Value, size: Size, path: &Path, record: &str) -> Result<Vec<U
         let bounds = Rect::from_xywh(left?.round() as i32, top?.round() as i32, w?.round() as i32, h?.round() as i32);
         let clipped = bounds.intersect(&Rect::from_xywh(0, 0, size.width as i32, size.height as i32));
         let kind = types.get(i).and_then(Value::as_str).unwrap_or("TEXT");
-        out.push(UiElement {
-            id: format!("e{i}"),
-            role: if kind == "TEXT" { "text".into() } else { kind.to_ascii_lowercase() },
-            text: texts.get(i).and_then(Value::as_str).unwrap_or_default().to_string(),
-            bounds: clipped,
-            // Detections, not an accessibility tree: nothing says which ones react.
-            clickable: true,
-            editable: false,
-            focused: false,
-            enabled: true,
-            checked: None,
-            scrollable: false,
-            scroll: None,
-            modal: false,
-        });
+        let role = if kind == "TEXT" { "text".to_string() } else { kind.to_ascii_lowercase() };
+        let text = texts.get(i).and_then(Value::as_str).unwrap_or_default();
+        // Detections, not an accessibility tree: nothing says which ones react.
+        out.push(UiElement::detected(format!("e{i}"), role, text, clipped, true));
     }
     Ok(out)
 }
