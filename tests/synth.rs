@@ -423,3 +423,18 @@ fn omniparser_elements_give_iel_negatives_to_sources_without_element_lists() {
     assert!(!iel.is_empty());
     assert!(calls.load(std::sync::atomic::Ordering::SeqCst) > 0);
 }
+
+#[test]
+fn gui_odyssey_test_episodes_are_left_out_and_its_demonstrations_yield_samples() {
+    let sb = Sandbox::new();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures/gui_odyssey");
+    let ran = sb.run(&["-q", "synth", "--from", &format!("gui-odyssey:{}", fixture.display()), "--out", "c", "--json"]).expect_code(0);
+    let stats = &serde_json::from_str::<Value>(&ran.stdout).unwrap()["stats"];
+    assert_eq!(stats["sources"]["gui-odyssey"]["excluded_test_split"], 1);
+    assert_eq!(stats["sources"]["gui-odyssey"]["trajectories"], 1);
+    let all = rows(&sb.path("c"));
+    assert!(all.iter().all(|r| r["episode_id"] == "gui-odyssey:1000001"));
+    for t in ["positive", "mtt_after_done", "mtt_early_terminate"] {
+        assert!(all.iter().any(|r| r["transform"] == t), "no {t}");
+    }
+}

@@ -166,3 +166,33 @@ fn a_bad_record_names_file_record_and_field_and_the_next_record_still_reads() {
     assert_eq!(ok.platform, harness::Platform::Web);
     assert_eq!(ok.steps[0].action, Action::Computer(ComputerAction::LeftClick { coordinate: Some(Point::new(50.0, 25.0)) }));
 }
+
+#[test]
+fn gui_odyssey_reads_its_release_layout_in_thousandths_with_its_split() {
+    // A fixture in the release layout (scripts/make_gui_odyssey_fixture.py; no verbatim file exists).
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/gui_odyssey");
+    let ts = read_all(&format!("gui-odyssey:{}", root.display()));
+    assert_eq!(ts.len(), 2);
+    let t = &ts[0];
+    assert_eq!((t.provenance.episode.as_str(), t.provenance.split.as_deref()), ("1000001", Some("train")));
+    assert_eq!(ts[1].provenance.split.as_deref(), Some("test"));
+    assert_eq!(t.instruction, "Set an alarm for 7:00 and search the weather in Chrome.");
+    assert_eq!(t.steps.len(), 7);
+    let (w, h) = (108.0, 240.0);
+    let actions: Vec<Action> = t.steps.iter().map(|s| s.action.clone()).collect();
+    assert_eq!(
+        actions,
+        vec![
+            Action::Mobile(MobileAction::SystemButton { button: SystemButton::Home }),
+            Action::Mobile(MobileAction::Click { coordinate: Point::new(0.25 * w, 0.5 * h) }),
+            Action::Mobile(MobileAction::LongPress { coordinate: Point::new(0.5 * w, 0.3 * h), time: None }),
+            Action::Mobile(MobileAction::Swipe { coordinate: Point::new(0.5 * w, 0.8 * h), coordinate2: Point::new(0.5 * w, 0.2 * h) }),
+            Action::Mobile(MobileAction::Type { text: "weather".into() }),
+            Action::Mobile(MobileAction::SystemButton { button: SystemButton::Back }),
+            Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Success }),
+        ]
+    );
+    assert!(t.completed());
+    assert_eq!(ts[1].steps[1].action, Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Failure }));
+    assert_eq!(ts[1].outcome, None, "INCOMPLETE is not a success");
+}

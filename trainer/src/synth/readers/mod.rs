@@ -10,6 +10,7 @@
 
 pub mod agentnet;
 pub mod aitz;
+pub mod gui_odyssey;
 pub mod run;
 pub mod scalecua;
 
@@ -19,10 +20,11 @@ use super::trajectory::Trajectory;
 use super::SynthError;
 
 /// The kinds `--from` accepts.
-pub const KINDS: [(&str, &str); 4] = [
+pub const KINDS: [(&str, &str); 5] = [
     ("run", "a precritic run directory (any environment); executed steps, positives only where labelled acceptable or the episode succeeded"),
     ("aitz", "Android-in-the-Zoo: a directory of <SUBSET>-<id>/<SUBSET>-<id>.json episodes with their PNGs"),
     ("agentnet", "AgentNet (OpenCUA): a JSONL of trajectories (or one .json record); images=DIR for the screenshots"),
+    ("gui-odyssey", "GUI-Odyssey: the data/ folder (annotations/, screenshots/, splits/); split=random|app|device|task"),
     ("scalecua", "ScaleCUA-Data: an annotation JSONL of single-step rows; root=DIR for images, platform=mobile|desktop|web"),
 ];
 
@@ -113,6 +115,10 @@ pub fn open(spec: &SourceSpec, loader: &super::trajectory::ImageLoader) -> Resul
         "agentnet" => {
             spec.expect_params(&["images"])?;
             agentnet::open(&spec.path, spec.param("images").map(Path::new))
+        }
+        "gui-odyssey" => {
+            spec.expect_params(&["split"])?;
+            gui_odyssey::open(&spec.path, spec.param("split"))
         }
         "scalecua" => {
             spec.expect_params(&["root", "platform", "split"])?;
