@@ -14,7 +14,7 @@ use harness::model::backends::{resolve, Backends, Family, ENDPOINT_PARAMS};
 use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Part, Role, TokenLogprob};
 use harness::{ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError};
 
-use crate::prompts::{build, CriticInput, PromptStyle};
+use crate::prompts::{build, CriticInput, CriticPrompt, PromptStyle};
 
 /// A critic that calls a model.
 #[derive(Debug, Clone)]
@@ -69,22 +69,27 @@ impl ApiCritic {
     /// The messages it sends for `proposal` in `ctx`.
     pub fn messages(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Vec<ChatMessage>, ComponentError> {
         let obs = ctx.observation;
-        let screen = obs.size();
-        let (history, current) = judged_actions(ctx, proposal)?;
-        let input = CriticInput {
-            platform: obs.platform,
-            instruction: &obs.instruction,
-            history_actions: &history,
-            current_action: &current,
-            image_size: Some(screen),
-        };
-        let prompt = build(&input, self.style);
+        let prompt = context_prompt(ctx, proposal, self.style)?;
         let image = harness::model::image::prepare_screenshot(&obs.screenshot, self.endpoint.images).map_err(|e| ComponentError::fatal(e.to_string()))?;
         Ok(vec![
             ChatMessage::text(Role::System, prompt.system),
             ChatMessage { role: Role::User, content: vec![Part::Image(image), Part::Text(prompt.user_text)] },
         ])
     }
+}
+
+/// The unified critic prompt for `proposal` in `ctx`: what every model-backed critic sends.
+pub(crate) fn context_prompt(ctx: &CriticContext<'_>, proposal: &Proposal, style: PromptStyle) -> Result<CriticPrompt, ComponentError> {
+    let obs = ctx.observation;
+    let (history, current) = judged_actions(ctx, proposal)?;
+    let input = CriticInput {
+        platform: obs.platform,
+        instruction: &obs.instruction,
+        history_actions: &history,
+        current_action: &current,
+        image_size: Some(obs.size()),
+    };
+    Ok(build(&input, style))
 }
 
 /// The executed actions and the action to judge as the prompt quotes them: verbatim for recorded

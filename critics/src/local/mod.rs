@@ -19,7 +19,7 @@ use harness::rng::Rng;
 use harness::{ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError, Usage};
 
 use self::model::{Cache, QwenVl};
-use crate::prompts::{build, CriticInput, PromptStyle};
+use crate::prompts::PromptStyle;
 
 /// Why the local model failed.
 #[derive(Debug, thiserror::Error)]
@@ -375,16 +375,7 @@ impl Critic for LocalCritic {
 
     async fn judge(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Critique, ComponentError> {
         let obs = ctx.observation;
-        let screen = obs.size();
-        let (history, current) = crate::api::judged_actions(ctx, proposal)?;
-        let input = CriticInput {
-            platform: obs.platform,
-            instruction: &obs.instruction,
-            history_actions: &history,
-            current_action: &current,
-            image_size: Some(screen),
-        };
-        let prompt = build(&input, PromptStyle::Standard);
+        let prompt = crate::api::context_prompt(ctx, proposal, PromptStyle::Standard)?;
         let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?.to_vec();
         let (model, sampling) = (self.model.clone(), Sampling { seed: ctx.seed, ..self.sampling.clone() });
         tokio::task::spawn_blocking(move || {

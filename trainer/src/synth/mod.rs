@@ -510,8 +510,8 @@ fn measure_item(item: Result<readers::ReadTrajectory, SynthError>, loader: &Imag
 fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, clocks: &Clocks, opts: &SynthOptions) -> Result<TrajFacts, SynthError> {
     let measure_one = |r: &ImageRef| -> Result<phash::Measured, SynthError> {
         let shot = clocks.load.time(|| loader.load(r))?;
-        let png = clocks.load.time(|| shot.png().map(<[u8]>::to_vec)).map_err(|m| SynthError::Image { what: r.id(), message: m })?;
-        clocks.hash.time(|| phash::measure(&png)).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
+        let png = clocks.load.time(|| shot.png()).map_err(|m| SynthError::Image { what: r.id(), message: m })?;
+        clocks.hash.time(|| phash::measure(png)).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
     };
     // Consecutive screens with one content id (a step that changed nothing, in a run directory)
     // are measured once: their change is exactly zero.
