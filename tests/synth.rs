@@ -438,3 +438,56 @@ fn gui_odyssey_test_episodes_are_left_out_and_its_demonstrations_yield_samples()
         assert!(all.iter().any(|r| r["transform"] == t), "no {t}");
     }
 }
+
+#[test]
+fn android_control_amex_and_mind2web_fixtures_synthesize_with_their_test_splits_left_out() {
+    // Release-format fixtures (scripts/make_{android_control,amex,mind2web}_fixture.py).
+    let sb = Sandbox::new();
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures");
+    let from = |kind: &str, dir: &str, extra: &str| format!("{kind}:{}{extra}", fixtures.join(dir).display());
+    let args = [
+        "-q",
+        "synth",
+        "--from",
+        &from("android-control", "android_control", ""),
+        "--from",
+        &from("amex", "amex", ""),
+        "--from",
+        &from("mind2web", "mind2web", ",viewport=400"),
+        "--rates",
+        "IEL=1",
+        "--out",
+        "c",
+        "--json",
+    ];
+    let ran = sb.run(&args).expect_code(0);
+    let stats = &serde_json::from_str::<Value>(&ran.stdout).unwrap()["stats"];
+    let sources = &stats["sources"];
+    assert_eq!(sources["android-control"]["excluded_test_split"], 1, "{sources}");
+    assert_eq!(sources["android-control"]["trajectories"], 2);
+    assert_eq!(sources["mind2web"]["excluded_test_split"], 1, "test_task is a test split");
+    assert_eq!(sources["mind2web"]["trajectories"], 2);
+    assert_eq!(sources["amex"]["trajectories"], 2);
+    let all = rows(&sb.path("c"));
+    let of = |dataset: &str| all.iter().filter(move |r| r["episode_id"].as_str().is_some_and(|e| e.starts_with(&format!("{dataset}:")))).collect::<Vec<_>>();
+    let (ac, amex, m2w) = (of("android-control"), of("amex"), of("mind2web"));
+    assert!(
+        ac.iter().any(|r| r["transform"] == "positive") && ac.iter().any(|r| r["transform"] == "iel_wrong_element"),
+        "AndroidControl: positives and IEL from its a11y forest"
+    );
+    assert!(ac.iter().all(|r| !r["transform"].as_str().unwrap().starts_with("mtt")), "AndroidControl has no terminate: no MTT");
+    assert!(amex.iter().any(|r| r["transform"] == "mtt_after_done") && amex.iter().any(|r| r["transform"] == "iel_wrong_element"));
+    assert!(m2w.iter().all(|r| r["episode_id"] != "mind2web:t3-5c3e8a"));
+    assert!(m2w.iter().any(|r| r["transform"] == "iel_wrong_element"), "Mind2Web: IEL from its candidates");
+    // Web rows land in web.jsonl, with their crops as images.
+    let web = lines(&sb.path("c/web.jsonl"));
+    assert!(!web.is_empty() && web.iter().all(|r| r["episode_id"].as_str().unwrap().starts_with("mind2web:")));
+    let (w, h) = image::image_dimensions(sb.path("c").join(web[0]["image"].as_str().unwrap())).unwrap();
+    assert_eq!((w, h), (320, 400));
+    // The run is deterministic and resumable over extracted images: a second run into a new
+    // directory gives the same bytes.
+    let mut again = args.to_vec();
+    again[11] = "d";
+    sb.run(&again).expect_code(0);
+    assert_same(&outputs(&sb.path("c")), &outputs(&sb.path("d")), "two runs of the embedded-image sources");
+}

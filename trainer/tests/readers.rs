@@ -196,3 +196,196 @@ fn gui_odyssey_reads_its_release_layout_in_thousandths_with_its_split() {
     assert_eq!(ts[1].steps[1].action, Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Failure }));
     assert_eq!(ts[1].outcome, None, "INCOMPLETE is not a success");
 }
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+/// Read `spec` with images extracted under `dir`.
+fn read_extracting(spec: &str, dir: &Path) -> Vec<Result<readers::ReadTrajectory, String>> {
+    let loader = ImageLoader::new(no_scenes).with_extraction_dir(dir);
+    let spec = SourceSpec::parse(spec).unwrap();
+    readers::open(&spec, &loader).unwrap().map(|r| r.map_err(|e| e.to_string())).collect()
+}
+
+fn inside(p: Point, e: &harness::UiElement) -> bool {
+    let b = e.bounds;
+    p.x >= f64::from(b.left) && p.x < f64::from(b.right) && p.y >= f64::from(b.top) && p.y < f64::from(b.bottom)
+}
+
+#[test]
+fn amex_reads_device_pixels_scaled_to_its_screenshots_with_element_files() {
+    // scripts/make_amex_fixture.py: device 1080x2400, screenshots stored at 108x240.
+    let ts = read_all(&format!("amex:{}", fixture("amex").display()));
+    assert_eq!(ts.len(), 2);
+    let t = &ts[0];
+    assert_eq!(t.instruction, "Search the weather in Paris in Chrome and open the first result");
+    assert_eq!((t.provenance.dataset.as_str(), t.provenance.split.as_deref()), ("amex", None));
+    assert_eq!(t.steps.len(), 6);
+    assert_eq!(t.steps[0].size, harness::Size::new(108, 240));
+    let actions: Vec<Action> = t.steps.iter().map(|s| s.action.clone()).collect();
+    assert_eq!(
+        actions,
+        vec![
+            Action::Mobile(MobileAction::Click { coordinate: Point::new(54.0, 120.0) }),
+            Action::Mobile(MobileAction::Type { text: "weather in Paris".into() }),
+            Action::Mobile(MobileAction::SystemButton { button: SystemButton::Enter }),
+            Action::Mobile(MobileAction::Swipe { coordinate: Point::new(54.0, 180.0), coordinate2: Point::new(54.0, 60.0) }),
+            Action::Mobile(MobileAction::Click { coordinate: Point::new(30.0, 70.0) }),
+            Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Success }),
+        ]
+    );
+    // Each tap lands inside the element it is on, in the scaled element list.
+    let els = t.steps[0].elements.as_ref().expect("step 0 has an element file");
+    assert_eq!(els.len(), 3);
+    let Action::Mobile(MobileAction::Click { coordinate }) = t.steps[0].action else { unreachable!() };
+    let hit: Vec<&str> = els.iter().filter(|e| inside(coordinate, e)).map(|e| e.text.as_str()).collect();
+    assert_eq!(hit, vec!["Search or type web address", "The new tab page"], "the search box, inside the scrollable page");
+    assert_eq!(els[1].text, "Switch or close tabs", "the first non-empty xml_desc names it");
+    assert!(els[2].scrollable && !els[2].clickable);
+    let Action::Mobile(MobileAction::Click { coordinate }) = t.steps[4].action else { unreachable!() };
+    let hit: Vec<&str> = t.steps[4].elements.as_ref().unwrap().iter().filter(|e| inside(coordinate, e)).map(|e| e.text.as_str()).collect();
+    assert_eq!(hit, vec!["Paris weather - 10 day forecast"]);
+    assert!(t.steps[1].elements.is_none(), "no element file, no list");
+    assert!(t.completed() && t.has_completion_signal);
+    let t2 = &ts[1];
+    assert_eq!(t2.steps.last().unwrap().action, Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Failure }));
+    assert_eq!(t2.outcome, None);
+}
+
+#[test]
+fn amex_names_file_step_and_field_of_a_tap_off_the_device() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("amex");
+    for d in ["instruction_anno", "element_anno", "screenshot"] {
+        std::fs::create_dir_all(root.join(d)).unwrap();
+    }
+    write_png(&root.join("screenshot/e_0.png"), 108, 240);
+    let ep = r#"{"instruction": "i", "steps": [{"image_path": "e_0.png", "action": "TAP", "touch_coord": [1500, 10], "lift_coord": [1500, 10], "type_text": "", "device_dim": [1080, 2400]}]}"#;
+    std::fs::write(root.join("instruction_anno/e.json"), ep).unwrap();
+    let got = read_extracting(&format!("amex:{}", root.display()), tmp.path());
+    let err = got[0].as_ref().map(|_| ()).unwrap_err();
+    assert!(err.contains("e.json") && err.contains("steps[0]") && err.contains("touch_coord") && err.contains("outside"), "{err}");
+}
+
+#[test]
+fn android_control_reads_gzip_tfrecord_episodes_with_accessibility_forests_and_splits() {
+    // scripts/make_android_control_fixture.py (tfrecord + android_env's protos + gzip).
+    let tmp = tempfile::tempdir().unwrap();
+    let got = read_extracting(&format!("android-control:{}", fixture("android_control").display()), tmp.path());
+    assert_eq!(got.len(), 3);
+    let first = got[0].as_ref().unwrap();
+    let t = &first.trajectory;
+    assert_eq!((t.provenance.episode.as_str(), t.provenance.split.as_deref()), ("10001", Some("train")));
+    assert_eq!(got[1].as_ref().unwrap().trajectory.provenance.split.as_deref(), Some("validation"));
+    assert_eq!(got[2].as_ref().unwrap().trajectory.provenance.split.as_deref(), Some("test"));
+    assert_eq!(t.instruction, "Search for pizza places and open the first one");
+    assert_eq!(t.steps.len(), 8);
+    assert!(first.truncated.is_none());
+    let actions: Vec<Action> = t.steps.iter().map(|s| s.action.clone()).collect();
+    assert_eq!(
+        actions,
+        vec![
+            Action::Mobile(MobileAction::Open { text: "Maps".into() }),
+            Action::Mobile(MobileAction::Click { coordinate: Point::new(54.0, 27.0) }),
+            Action::Mobile(MobileAction::Type { text: "pizza".into() }),
+            Action::Mobile(MobileAction::Wait { time: None }),
+            // scroll down: the finger goes up through the centre, 30 % of the height.
+            Action::Mobile(MobileAction::Swipe { coordinate: Point::new(54.0, 120.0), coordinate2: Point::new(54.0, 48.0) }),
+            Action::Mobile(MobileAction::LongPress { coordinate: Point::new(54.0, 70.0), time: None }),
+            Action::Mobile(MobileAction::SystemButton { button: SystemButton::Back }),
+            Action::Mobile(MobileAction::Click { coordinate: Point::new(54.0, 70.0) }),
+        ]
+    );
+    assert_eq!(t.steps[1].step_instruction.as_deref(), Some("Tap the search box"));
+    assert_eq!(t.steps[0].size, harness::Size::new(108, 240));
+    // The elements: input-taking, visible nodes of every window; the tap lands in the search field.
+    let els = t.steps[1].elements.as_ref().unwrap();
+    let texts: Vec<&str> = els.iter().map(|e| e.text.as_str()).collect();
+    assert_eq!(texts, vec!["Search", "Settings", "", "First result", "q"], "label and invisible nodes dropped; the keyboard's key kept");
+    let Action::Mobile(MobileAction::Click { coordinate }) = t.steps[1].action else { unreachable!() };
+    let hit: Vec<&harness::UiElement> = els.iter().filter(|e| inside(coordinate, e) && e.editable).collect();
+    assert_eq!(hit.len(), 1);
+    assert_eq!((hit[0].role.as_str(), hit[0].bounds), ("text_field", harness::Rect { left: 10, top: 20, right: 98, bottom: 34 }));
+    assert!(els.iter().any(|e| e.text == "First result" && e.bounds.top == 60), "a node offering ACTION_CLICK (16) counts");
+    assert!(!t.has_completion_signal && t.outcome.is_none(), "AndroidControl has no terminate");
+    // The screen after the last action is the ninth screenshot, extracted as a file.
+    let final_image = t.final_image.as_ref().unwrap();
+    assert!(final_image.file().unwrap().is_file() && t.steps.iter().all(|s| s.image.file().unwrap().starts_with(tmp.path())));
+    assert!(t.steps.iter().all(|s| s.image.id() != final_image.id() && s.image.id().starts_with("extracted:")));
+    // `type` (tap + type + Enter) cuts the second episode after two steps.
+    let second = got[1].as_ref().unwrap();
+    assert_eq!(second.trajectory.steps.len(), 2);
+    assert!(second.truncated.as_deref().is_some_and(|w| w.contains("`type`")), "{:?}", second.truncated);
+    assert!(second.trajectory.final_image.is_some());
+}
+
+#[test]
+fn a_damaged_android_control_record_is_named_and_the_records_before_it_still_read() {
+    use std::io::{Read, Write};
+    let tmp = tempfile::tempdir().unwrap();
+    let mut raw = Vec::new();
+    flate2::read::MultiGzDecoder::new(std::fs::File::open(fixture("android_control/android_control-00000-of-00001")).unwrap()).read_to_end(&mut raw).unwrap();
+    // The last byte is the third record's payload checksum.
+    *raw.last_mut().unwrap() ^= 0x5a;
+    let shards = tmp.path().join("shards");
+    std::fs::create_dir_all(&shards).unwrap();
+    let mut gz = flate2::write::GzEncoder::new(std::fs::File::create(shards.join("android_control-00000-of-00001")).unwrap(), flate2::Compression::fast());
+    gz.write_all(&raw).unwrap();
+    gz.finish().unwrap();
+    let got = read_extracting(&format!("android-control:{}", shards.display()), &tmp.path().join("x"));
+    assert_eq!(got.len(), 3);
+    assert!(got[0].is_ok() && got[1].is_ok());
+    let err = got[2].as_ref().map(|_| ()).unwrap_err();
+    assert!(err.contains("android_control-00000-of-00001") && err.contains("record 2") && err.contains("checksum"), "{err}");
+}
+
+#[test]
+fn mind2web_reads_parquet_rows_into_ordered_tasks_with_viewport_crops() {
+    // scripts/make_mind2web_fixture.py (pyarrow): 320x1600 pages, crops of 400 px.
+    let tmp = tempfile::tempdir().unwrap();
+    let got = read_extracting(&format!("mind2web:{},viewport=400", fixture("mind2web").display()), tmp.path());
+    assert_eq!(got.len(), 3, "two train tasks, one test task");
+    let t1 = &got[1].as_ref().unwrap().trajectory;
+    let t2 = got[2].as_ref().unwrap();
+    let test = &got[0].as_ref().unwrap().trajectory;
+    assert_eq!((test.provenance.split.as_deref(), test.provenance.episode.as_str()), (Some("test_task"), "t3-5c3e8a"), "files in name order");
+    assert_eq!((t1.provenance.split.as_deref(), t1.provenance.episode.as_str()), (Some("train"), "t1-0f4e2c"));
+    assert_eq!(t1.instruction, "Find one-way flights from New York to Paris");
+    assert_eq!(t1.platform, harness::Platform::Web);
+    assert_eq!(t1.steps.len(), 3, "rows ordered by target_action_index");
+    assert!(t1.steps.iter().all(|s| s.size == harness::Size::new(320, 400)));
+    assert_eq!(t1.steps[0].action, Action::Computer(ComputerAction::Type { text: "New York".into() }));
+    assert_eq!(t1.steps[0].step_instruction.as_deref(), Some("[textbox]  From -> TYPE: New York"));
+    // Depart's box (40,1100,120,30) centres at page y 1115: the crop starts at 915.
+    assert_eq!(t1.steps[1].action, Action::Computer(ComputerAction::LeftClick { coordinate: Some(Point::new(100.0, 200.0)) }));
+    // Search (180,1500,100,40) centres at 1520, beyond the last full crop: it clamps to 1200.
+    assert_eq!(t1.steps[2].action, Action::Computer(ComputerAction::LeftClick { coordinate: Some(Point::new(230.0, 320.0)) }));
+    let els = t1.steps[1].elements.as_ref().unwrap();
+    let labels: Vec<&str> = els.iter().map(|e| e.text.as_str()).collect();
+    assert_eq!(labels, vec!["Depart", "Swap"], "candidates inside the crop only (Home is at the page top, one is invisible)");
+    let Action::Computer(ComputerAction::LeftClick { coordinate: Some(c) }) = t1.steps[1].action else { unreachable!() };
+    assert!(inside(c, &els[0]));
+    assert_eq!(els[1].bounds, harness::Rect { left: 250, top: 185, right: 310, bottom: 215 });
+    // The crops are files of the crop's size, and differ from step to step.
+    for s in &t1.steps {
+        assert_eq!(image::image_dimensions(s.image.file().unwrap()).unwrap(), (320, 400));
+    }
+    assert_ne!(t1.steps[1].image.id(), t1.steps[2].image.id());
+    assert!(!t1.has_completion_signal);
+    assert_eq!(t2.trajectory.steps.len(), 1);
+    assert!(t2.truncated.as_deref().is_some_and(|w| w.contains("SELECT")), "{:?}", t2.truncated);
+}
+
+#[test]
+fn mind2web_rejects_a_task_whose_rows_are_not_contiguous() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("m2w");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(fixture("mind2web/train-00000-of-00001.parquet"), dir.join("train-00000-of-00002.parquet")).unwrap();
+    std::fs::copy(fixture("mind2web/train-00000-of-00001.parquet"), dir.join("train-00001-of-00002.parquet")).unwrap();
+    let got = read_extracting(&format!("mind2web:{},viewport=400", dir.display()), &tmp.path().join("x"));
+    assert_eq!(got.len(), 4);
+    let err = got[2].as_ref().map(|_| ()).unwrap_err();
+    assert!(err.contains("train-00001-of-00002.parquet") && err.contains("t1-0f4e2c") && err.contains("annotation_id") && err.contains("contiguous"), "{err}");
+}

@@ -428,7 +428,7 @@ fn diff_keys(a: &serde_json::Value, b: &serde_json::Value) -> String {
 pub fn synthesize(opts: &SynthOptions, models: Models<'_>, progress: &dyn Progress) -> Result<SynthSummary, SynthError> {
     std::fs::create_dir_all(&opts.out).map_err(|e| SynthError::io(&opts.out, e))?;
     check_settings(opts, models)?;
-    let loader = ImageLoader::new(opts.renderers);
+    let loader = ImageLoader::new(opts.renderers).with_extraction_dir(opts.out.join("extracted"));
     let clocks = Clocks::default();
     let started = std::time::Instant::now();
     let facts = measure_pass(opts, &loader, &clocks, progress)?;
@@ -502,9 +502,17 @@ fn measure_item(item: Result<readers::ReadTrajectory, SynthError>, loader: &Imag
     let read = item?;
     let t = read.trajectory;
     Ok(match t.provenance.split.as_deref() {
-        Some(split @ "test") if !opts.allow_test_splits => Facts::Excluded { key: t.key(), dataset: t.provenance.dataset.clone(), split: split.to_string() },
+        Some(split) if is_test_split(split) && !opts.allow_test_splits => {
+            Facts::Excluded { key: t.key(), dataset: t.provenance.dataset.clone(), split: split.to_string() }
+        }
         _ => Facts::Trajectory(measure(&t, read.truncated, loader, clocks, opts)?),
     })
+}
+
+/// `test`, or one of a dataset's several test splits (Mind2Web's `test_task`, `test_website`,
+/// `test_domain`).
+fn is_test_split(split: &str) -> bool {
+    split == "test" || split.starts_with("test_")
 }
 
 fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, clocks: &Clocks, opts: &SynthOptions) -> Result<TrajFacts, SynthError> {

@@ -21,6 +21,12 @@ pub enum ImageRef {
         /// Its path.
         path: PathBuf,
     },
+    /// An image a source embeds in its records, extracted to a file named by its content
+    /// ([`Extractor`]); its id is that name, so it does not depend on where the output lives.
+    Extracted {
+        /// The extracted file.
+        path: PathBuf,
+    },
     /// A screenshot stored in a precritic run directory.
     Run {
         /// The run directory.
@@ -31,10 +37,19 @@ pub enum ImageRef {
 }
 
 impl ImageRef {
+    /// The file the image is in, when it is one (not a run's screenshot).
+    pub fn file(&self) -> Option<&Path> {
+        match self {
+            ImageRef::File { path } | ImageRef::Extracted { path } => Some(path),
+            ImageRef::Run { .. } => None,
+        }
+    }
+
     /// A stable name for the image (its content id where the run stored one, else its path).
     pub fn id(&self) -> String {
         match self {
             ImageRef::File { path } => path.display().to_string(),
+            ImageRef::Extracted { path } => format!("extracted:{}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()),
             ImageRef::Run { screenshot, .. } => screenshot.id.clone(),
         }
     }
@@ -46,12 +61,30 @@ impl ImageRef {
 pub struct ImageLoader {
     renderers: SceneRenderers,
     runs: std::sync::Mutex<std::collections::BTreeMap<PathBuf, std::sync::Arc<RunDir>>>,
+    extraction_dir: Option<PathBuf>,
 }
 
 impl ImageLoader {
     /// A loader rendering scene screenshots with `renderers`.
     pub fn new(renderers: SceneRenderers) -> Self {
-        Self { renderers, runs: std::sync::Mutex::new(Default::default()) }
+        Self { renderers, runs: std::sync::Mutex::new(Default::default()), extraction_dir: None }
+    }
+
+    /// The same loader, with `dir` as the place where images embedded in records are written.
+    pub fn with_extraction_dir(mut self, dir: impl Into<PathBuf>) -> Self {
+        self.extraction_dir = Some(dir.into());
+        self
+    }
+
+    /// Where readers of sources that embed their images (AndroidControl's PNG bytes,
+    /// Multimodal-Mind2Web's page crops) write them, so every later pass — and IESR, which loads
+    /// other trajectories' screens — reads them as files.
+    pub fn extractor(&self, source: &str) -> Result<Extractor, SynthError> {
+        let dir = self
+            .extraction_dir
+            .as_ref()
+            .ok_or_else(|| SynthError::Usage(format!("{source}: this source embeds its images, and the loader was given no directory to extract them to")))?;
+        Ok(Extractor { dir: dir.join(harness::spec::slug(source).to_lowercase()) })
     }
 
     /// The run directory at `dir`, opened once.
@@ -69,13 +102,33 @@ impl ImageLoader {
     /// The screenshot `r` names.
     pub fn load(&self, r: &ImageRef) -> Result<Screenshot, SynthError> {
         match r {
-            ImageRef::File { path } => {
+            ImageRef::File { path } | ImageRef::Extracted { path } => {
                 let bytes = std::fs::read(path).map_err(|e| SynthError::io(path, e))?;
                 let size = png_size(path, &bytes)?;
                 Ok(Screenshot::from_png(bytes, size))
             }
             ImageRef::Run { dir, screenshot } => Ok(self.run_dir(dir)?.load_screenshot(screenshot, self.renderers)?),
         }
+    }
+}
+
+/// Writes embedded images once, named by their content, so extracting again (the synthesis pass
+/// reads every source a second time, a resumed run a third) finds them already there.
+#[derive(Debug, Clone)]
+pub struct Extractor {
+    dir: PathBuf,
+}
+
+impl Extractor {
+    /// The file holding `bytes` (PNG or JPEG), written if it is not there yet.
+    pub fn put(&self, bytes: &[u8]) -> Result<ImageRef, SynthError> {
+        let ext = if bytes.starts_with(b"\xff\xd8") { "jpg" } else { "png" };
+        let sha = harness::observation::hex_sha256(bytes);
+        let path = self.dir.join(&sha[..2]).join(format!("{}.{ext}", &sha[..32]));
+        if !path.is_file() {
+            harness::rundir::write_file_atomic(&path, bytes, false)?;
+        }
+        Ok(ImageRef::Extracted { path })
     }
 }
 

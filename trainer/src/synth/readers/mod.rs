@@ -10,9 +10,13 @@
 
 pub mod agentnet;
 pub mod aitz;
+pub mod amex;
+pub mod android_control;
 pub mod gui_odyssey;
+pub mod mind2web;
 pub mod run;
 pub mod scalecua;
+pub mod tfrecord;
 
 use std::path::{Path, PathBuf};
 
@@ -20,10 +24,13 @@ use super::trajectory::Trajectory;
 use super::SynthError;
 
 /// The kinds `--from` accepts.
-pub const KINDS: [(&str, &str); 5] = [
+pub const KINDS: [(&str, &str); 8] = [
     ("run", "a precritic run directory (any environment); executed steps, positives only where labelled acceptable or the episode succeeded"),
     ("aitz", "Android-in-the-Zoo: a directory of <SUBSET>-<id>/<SUBSET>-<id>.json episodes with their PNGs"),
     ("agentnet", "AgentNet (OpenCUA): a JSONL of trajectories (or one .json record); images=DIR for the screenshots"),
+    ("android-control", "AndroidControl: a folder of its GZIP TFRecord shards (android_control-*), splits.json beside them or splits=FILE"),
+    ("amex", "AMEX: the folder holding instruction_anno/, element_anno/ and screenshot/"),
+    ("mind2web", "Multimodal-Mind2Web: a Parquet shard or a folder of them; viewport=HEIGHT of the crop around each target (default 720)"),
     ("gui-odyssey", "GUI-Odyssey: the data/ folder (annotations/, screenshots/, splits/); split=random|app|device|task"),
     ("scalecua", "ScaleCUA-Data: an annotation JSONL of single-step rows; root=DIR for images, platform=mobile|desktop|web"),
 ];
@@ -115,6 +122,18 @@ pub fn open(spec: &SourceSpec, loader: &super::trajectory::ImageLoader) -> Resul
         "agentnet" => {
             spec.expect_params(&["images"])?;
             agentnet::open(&spec.path, spec.param("images").map(Path::new))
+        }
+        "android-control" => {
+            spec.expect_params(&["splits"])?;
+            android_control::open(&spec.path, spec.param("splits").map(Path::new), loader.extractor(&spec.kind)?)
+        }
+        "amex" => {
+            spec.expect_params(&[])?;
+            amex::open(&spec.path)
+        }
+        "mind2web" => {
+            spec.expect_params(&["viewport"])?;
+            mind2web::open(&spec.path, spec.param("viewport"), loader.extractor(&spec.kind)?)
         }
         "gui-odyssey" => {
             spec.expect_params(&["split"])?;
