@@ -26,6 +26,9 @@ pub(crate) enum Command {
     /// Synthesize critic training data (positives and OF/IESR/MTT/IEL negatives with rationales)
     /// from trajectory datasets and runs; with no --from, from a fresh simulator run.
     Synth(SynthArgs),
+    /// The data flywheel: judge agent runs' steps with critics and filter them into the agent's
+    /// SFT data and preference pairs; with no subcommand, the offline default on the simulator.
+    Flywheel(FlywheelArgs),
     /// Re-render the report of a run directory from its files alone.
     Report(ReportArgs),
     /// List the tasks an environment offers.
@@ -629,6 +632,82 @@ pub(crate) struct SynthArgs {
     #[arg(long)]
     pub validate: bool,
     /// Print the stats (and the validation) as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct FlywheelArgs {
+    #[command(subcommand)]
+    pub command: Option<FlywheelCommand>,
+    /// (The default) output directory (default: flywheel/<time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// (The default) seeds of its simulator run (a count, list or range, as `run --seeds`).
+    #[arg(long, default_value = "3")]
+    pub sim_seeds: String,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub(crate) enum FlywheelCommand {
+    /// Judge the executed steps of finished runs and write the kept ones as the agent's training
+    /// data (LLaMA-Factory ShareGPT, ms-swift JSONL, DPO pairs, configs) with a quality report.
+    Filter(FlywheelFilterArgs),
+    /// Print the report of a flywheel output directory.
+    Report(FlywheelReportArgs),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct FlywheelFilterArgs {
+    /// Run directories (finished episodes are read; any environment).
+    #[arg(required = true)]
+    pub run_dirs: Vec<PathBuf>,
+    /// Critic spec(s), comma-separated, that judge every recorded proposal afresh (through
+    /// `replay`: same prompts, cache, concurrency; resumable). Default: the verdicts each run's
+    /// online critic recorded.
+    #[arg(long, alias = "critics")]
+    pub critic: Option<String>,
+    /// Filter policies, comma-separated: steps, all, share=X, cut, each optionally +success.
+    #[arg(long, default_value = "steps")]
+    pub policy: String,
+    /// The agent prompt format of the exports (whatever agent rolled the runs out).
+    #[arg(long, value_enum, default_value = "qwen2.5-vl")]
+    pub format: AgentFormat,
+    /// Write each kept sample this many times (the paper trained the filtered set for 2 epochs).
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Output directory (default: flywheel/<time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Judgements at once (default: 8 per CPU core).
+    #[arg(long, short = 'j')]
+    pub jobs: Option<usize>,
+    #[command(flatten)]
+    pub models: ModelArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// An agent prompt format for flywheel exports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum AgentFormat {
+    /// UI-TARS-1.5's messages with its screenshot history.
+    #[value(name = "ui-tars")]
+    UiTars,
+    /// The Qwen2.5-VL function-call agent's messages.
+    #[value(name = "qwen2.5-vl")]
+    Qwen,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct FlywheelReportArgs {
+    /// A flywheel output directory.
+    pub out: PathBuf,
+    /// Print JSON.
     #[arg(long)]
     pub json: bool,
 }

@@ -34,3 +34,45 @@ pub fn regeneration_text(feedback: &[Feedback]) -> Option<String> {
 pub fn regeneration_part(feedback: &[Feedback]) -> Option<Part> {
     regeneration_text(feedback).map(Part::Text)
 }
+
+/// A part of a message whose images are of any kind: prepared [`harness::model::ImageData`]
+/// when the agent calls its model, file names when the flywheel exports training data. One
+/// builder per agent makes both, so the training prompt is the online prompt.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Segment<I> {
+    /// Text.
+    Text(String),
+    /// An image.
+    Image(I),
+}
+
+/// A message of [`Segment`]s.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Turn<I> {
+    /// Author.
+    pub role: harness::model::Role,
+    /// Parts, in order.
+    pub content: Vec<Segment<I>>,
+}
+
+impl<I> Turn<I> {
+    /// A text-only turn.
+    pub fn text(role: harness::model::Role, text: impl Into<String>) -> Self {
+        Turn { role, content: vec![Segment::Text(text.into())] }
+    }
+}
+
+impl Turn<harness::model::ImageData> {
+    /// The chat message to send.
+    pub fn into_message(self) -> harness::model::ChatMessage {
+        let content = self
+            .content
+            .into_iter()
+            .map(|s| match s {
+                Segment::Text(t) => Part::Text(t),
+                Segment::Image(i) => Part::Image(i),
+            })
+            .collect();
+        harness::model::ChatMessage { role: self.role, content }
+    }
+}

@@ -16,10 +16,10 @@ use async_trait::async_trait;
 use harness::action::{python_json_dumps, tool_definition};
 use harness::geometry::ResizeParams;
 use harness::model::backends::{resolve, Backends, Family, ENDPOINT_PARAMS};
-use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Part, Role};
-use harness::{Action, Agent, AgentContext, ComponentError, ComponentInfo, CoordinateSpace, Proposal, Size, Spec, SpecError};
+use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Role};
+use harness::{Action, Agent, AgentContext, ComponentError, ComponentInfo, CoordinateSpace, Platform, Proposal, Size, Spec, SpecError};
 
-use crate::common::{image_part, regeneration_part};
+use crate::common::{image_part, regeneration_text, Segment, Turn};
 
 /// The system prompt for a tool definition (qwen-agent's `NousFnCallPrompt` layout).
 pub fn system_prompt(tool: &serde_json::Value) -> String {
@@ -38,6 +38,35 @@ pub fn user_text(instruction: &str, history: &[String]) -> String {
         if history.is_empty() { "None".to_string() } else { history.iter().enumerate().map(|(i, a)| format!("Step {}: {a}; ", i + 1)).collect::<String>() };
     format!("The user query: {instruction}\nTask progress (You have done the following operation on the current device): {progress}\n")
 }
+
+/// The function-call agent's messages for a step: the system prompt with the tool for the
+/// platform's action space at the size the screenshot is `sent`, then one user turn with the
+/// query, the progress (earlier actions as tool-call JSON in the sent image's pixels), the
+/// screenshot (and, on a regeneration, precritic's feedback text).
+pub fn conversation<I>(
+    platform: Platform,
+    instruction: &str,
+    history: &[&Action],
+    screen: Size,
+    image: I,
+    sent: Size,
+    regeneration: Option<String>,
+) -> Vec<Turn<I>> {
+    let model_space = CoordinateSpace::Resized { size: sent };
+    let history: Vec<String> = history.iter().map(|a| a.to_space(screen, model_space).to_json_string()).collect();
+    let mut content = vec![Segment::Text(user_text(instruction, &history)), Segment::Image(image)];
+    content.extend(regeneration.map(Segment::Text));
+    vec![Turn::text(Role::System, system_prompt(&tool_definition(platform.action_space(), sent))), Turn { role: Role::User, content }]
+}
+
+/// The answer the function-call agent gives for `action`: the tool call in the pixels of the
+/// image as `sent`, which [`parse_answer`] reads back to the action.
+pub fn render_answer(action: &Action, screen: Size, sent: Size) -> String {
+    format!("<tool_call>\n{}\n</tool_call>", action.to_space(screen, CoordinateSpace::Resized { size: sent }).to_json_string())
+}
+
+/// The screenshot bounds the function-call agent resizes to (Qwen2.5-VL's processor defaults).
+pub const IMAGE_BOUNDS: ResizeParams = ResizeParams::QWEN_DEFAULT;
 
 /// Parse the first tool call of an answer into a screen-space action.
 pub fn parse_answer(text: &str, expected: harness::ActionSpace, sent: Size, screen: Size) -> Result<Action, String> {
@@ -76,7 +105,7 @@ impl FunctionCallAgent {
     pub fn from_spec(spec: &Spec, backends: &Backends) -> Result<Self, SpecError> {
         let allowed: Vec<&str> = ENDPOINT_PARAMS.iter().chain(&["regen_temperature"]).copied().collect();
         spec.expect_params(&allowed)?;
-        let images = ImagePolicy { resize: Some(ResizeParams::QWEN_DEFAULT), jpeg_quality: None };
+        let images = ImagePolicy { resize: Some(IMAGE_BOUNDS), jpeg_quality: None };
         let (flavor, family, model) = match spec.name.as_str() {
             "qwen2.5-vl" => (Flavor::Qwen, Family::Local, Some("Qwen2.5-VL-7B-Instruct")),
             "gpt-4o" => (Flavor::OpenAi, Family::OpenAi, Some("gpt-4o")),
@@ -107,11 +136,9 @@ impl Agent for FunctionCallAgent {
         let image = image_part(&obs.screenshot, self.endpoint.images)?;
         let sent = image.size;
         let space = obs.platform.action_space();
-        let model_space = CoordinateSpace::Resized { size: sent };
-        let history: Vec<String> = ctx.history.iter().map(|h| h.action.to_space(obs.size(), model_space).to_json_string()).collect();
-        let mut content = vec![Part::Text(user_text(&obs.instruction, &history)), Part::Image(image)];
-        content.extend(regeneration_part(ctx.feedback));
-        let messages = vec![ChatMessage::text(Role::System, system_prompt(&tool_definition(space, sent))), ChatMessage { role: Role::User, content }];
+        let history: Vec<&Action> = ctx.history.iter().map(|h| &h.action).collect();
+        let turns = conversation(obs.platform, &obs.instruction, &history, obs.size(), image, sent, regeneration_text(ctx.feedback));
+        let messages: Vec<ChatMessage> = turns.into_iter().map(Turn::into_message).collect();
         let mut generation = self.generation.clone();
         if ctx.attempt > 1 {
             if let Some(t) = self.regen_temperature {

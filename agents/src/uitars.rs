@@ -23,14 +23,14 @@
 use async_trait::async_trait;
 use harness::geometry::{smart_resize, Point, ResizeParams, Size};
 use harness::model::backends::{resolve, Backends, Family, ENDPOINT_PARAMS};
-use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Part, Role};
+use harness::model::{ChatMessage, ChatRequest, Endpoint, Generation, ImagePolicy, ModelClient, Role};
 use harness::{
     pyliteral, Action, Agent, AgentContext, ComponentError, ComponentInfo, ComputerAction, MobileAction, Platform, Proposal, Spec, SpecError, SystemButton,
     TerminateStatus,
 };
 use serde_json::Value;
 
-use crate::common::{image_part, regeneration_part};
+use crate::common::{image_part, regeneration_text, Segment, Turn};
 
 const COMPUTER_PROMPT: &str = "You are a GUI agent. You are given a task and your action history, with screenshots. You need to perform the next action to complete the task. \n\n## Output Format\n```\nThought: ...\nAction: ...\n```\n\n## Action Space\n{action_space}\n\n## Note\n- Use {language} in `Thought` part.\n- Write a small plan and finally summarize your next action (with its target element) in one sentence in `Thought` part.\n\n## User Instruction\n{instruction}\n";
 
@@ -294,6 +294,100 @@ pub fn add_box_token(s: &str) -> String {
     out
 }
 
+/// Whether earlier response `i` of `n` is preceded by its screenshot, with a window of `window`
+/// screenshots (the current one included).
+pub fn history_has_image(i: usize, n: usize, window: usize) -> bool {
+    i + window > n
+}
+
+/// UI-TARS-1.5's messages for a step: the system prompt, the prompt text, every earlier response
+/// (with `add_box_token`) preceded by its screenshot where [`history_has_image`] says so, then the
+/// current screenshot (and, on a regeneration, precritic's feedback text).
+pub fn conversation<I>(
+    platform: Platform,
+    instruction: &str,
+    language: &str,
+    history: Vec<(&str, Option<I>)>,
+    current: I,
+    regeneration: Option<String>,
+) -> Vec<Turn<I>> {
+    let mut turns = vec![Turn::text(Role::System, "You are a helpful assistant."), Turn::text(Role::User, prompt(platform, instruction, language))];
+    for (raw, image) in history {
+        if let Some(image) = image {
+            turns.push(Turn { role: Role::User, content: vec![Segment::Image(image)] });
+        }
+        turns.push(Turn::text(Role::Assistant, add_box_token(raw)));
+    }
+    let mut last = vec![Segment::Image(current)];
+    last.extend(regeneration.map(Segment::Text));
+    turns.push(Turn { role: Role::User, content: last });
+    turns
+}
+
+/// The response UI-TARS-1.5 would give for `action` on a `screen`-sized screenshot (sent at its
+/// own size): `Thought: …` then `Action: …`, coordinates on the smart-resized image — what
+/// [`parse_action`] reads back to the same action (within rounding). For training UI-TARS on
+/// trajectories another agent rolled out. Actions UI-TARS cannot express are an error.
+pub fn render_response(action: &Action, thought: Option<&str>, platform: Platform, screen: Size) -> Result<String, String> {
+    let smart = smart_resize(screen, RESIZE).map_err(|e| e.to_string())?;
+    let model = |p: Point| -> (i64, i64) {
+        let x = p.x / f64::from(screen.width) * f64::from(smart.width);
+        let y = p.y / f64::from(screen.height) * f64::from(smart.height);
+        (x.round() as i64, y.round() as i64)
+    };
+    let start_box = |p: Point| {
+        let (x, y) = model(p);
+        format!("start_box='({x},{y})'")
+    };
+    let point = |key: &str, p: Point| {
+        let (x, y) = model(p);
+        format!("{key}='<point>{x} {y}</point>'")
+    };
+    let quoted = |s: &str| pyliteral::to_python_repr(&Value::String(s.to_string()));
+    let none = || format!("the {} action `{}` has no UI-TARS equivalent", platform, action.kind());
+    let call = match action {
+        Action::Computer(c) => match c {
+            ComputerAction::LeftClick { coordinate: Some(p) } => format!("click({})", start_box(*p)),
+            ComputerAction::DoubleClick { coordinate: Some(p) } => format!("left_double({})", start_box(*p)),
+            ComputerAction::RightClick { coordinate: Some(p) } => format!("right_single({})", start_box(*p)),
+            ComputerAction::MouseMove { coordinate } => format!("hover({})", start_box(*coordinate)),
+            ComputerAction::LeftClickDrag { start: Some(a), coordinate } => {
+                let (x, y) = model(*coordinate);
+                format!("drag({}, end_box='({x},{y})')", start_box(*a))
+            }
+            ComputerAction::Key { keys } => format!("hotkey(key={})", quoted(&keys.join(" "))),
+            ComputerAction::Type { text } => format!("type(content={})", quoted(text)),
+            ComputerAction::Scroll { pixels, coordinate } => {
+                let direction = if *pixels > 0.0 { "up" } else { "down" };
+                match coordinate {
+                    Some(p) => format!("scroll({}, direction='{direction}')", start_box(*p)),
+                    None => format!("scroll(direction='{direction}')"),
+                }
+            }
+            ComputerAction::Wait { .. } => "wait()".to_string(),
+            ComputerAction::Terminate { status: TerminateStatus::Success } => "finished(content='')".to_string(),
+            ComputerAction::Terminate { status: TerminateStatus::Failure } => "call_user()".to_string(),
+            _ => return Err(none()),
+        },
+        Action::Mobile(m) => match m {
+            MobileAction::Click { coordinate } => format!("click({})", point("point", *coordinate)),
+            MobileAction::LongPress { coordinate, .. } => format!("long_press({})", point("point", *coordinate)),
+            MobileAction::Swipe { coordinate, coordinate2 } => format!("drag({}, {})", point("start_point", *coordinate), point("end_point", *coordinate2)),
+            MobileAction::Type { text } => format!("type(content={})", quoted(text)),
+            MobileAction::Open { text } => format!("open_app(app_name={})", quoted(text)),
+            MobileAction::SystemButton { button: SystemButton::Home } => "press_home()".to_string(),
+            MobileAction::SystemButton { button: SystemButton::Back } => "press_back()".to_string(),
+            MobileAction::SystemButton { button: SystemButton::Enter } => "hotkey(key='enter')".to_string(),
+            MobileAction::Key { text } => format!("hotkey(key={})", quoted(text)),
+            MobileAction::Wait { .. } => "wait()".to_string(),
+            MobileAction::Terminate { status: TerminateStatus::Success } => "finished(content='')".to_string(),
+            MobileAction::Terminate { status: TerminateStatus::Failure } => "call_user()".to_string(),
+            MobileAction::SystemButton { button: SystemButton::Menu } => return Err(none()),
+        },
+    };
+    Ok(format!("Thought: {}\nAction: {call}", thought.unwrap_or("").trim()))
+}
+
 /// The UI-TARS-1.5 agent.
 #[derive(Debug, Clone)]
 pub struct UiTarsAgent {
@@ -346,22 +440,16 @@ impl Agent for UiTarsAgent {
 
     async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
         let obs = ctx.observation;
-        let mut messages = vec![
-            ChatMessage::text(Role::System, "You are a helpful assistant."),
-            ChatMessage::text(Role::User, prompt(obs.platform, &obs.instruction, &self.language)),
-        ];
         let n = ctx.history.len();
+        let mut history = Vec::with_capacity(n);
         for (i, h) in ctx.history.iter().enumerate() {
-            if i + self.history > n {
-                messages.push(ChatMessage { role: Role::User, content: vec![Part::Image(image_part(&h.screenshot, self.endpoint.images)?)] });
-            }
-            messages.push(ChatMessage::text(Role::Assistant, add_box_token(&h.raw)));
+            let image = if history_has_image(i, n, self.history) { Some(image_part(&h.screenshot, self.endpoint.images)?) } else { None };
+            history.push((h.raw.as_str(), image));
         }
         let current = image_part(&obs.screenshot, self.endpoint.images)?;
         let sent = current.size;
-        let mut last = vec![Part::Image(current)];
-        last.extend(regeneration_part(ctx.feedback));
-        messages.push(ChatMessage { role: Role::User, content: last });
+        let turns = conversation(obs.platform, &obs.instruction, &self.language, history, current, regeneration_text(ctx.feedback));
+        let messages: Vec<ChatMessage> = turns.into_iter().map(Turn::into_message).collect();
         let mut generation = self.generation.clone();
         if ctx.attempt > 1 {
             if let Some(t) = self.regen_temperature {
@@ -388,6 +476,45 @@ mod tests {
         let s = Size::new(screen.0, screen.1);
         let (a, _) = parse_action(text, platform, s, s).unwrap_or_else(|e| panic!("{text}: {e}"));
         assert_eq!(a.to_json_string(), want, "{text}");
+    }
+
+    #[test]
+    fn rendered_responses_parse_back_to_their_actions() {
+        let phone = Size::new(1080, 2400);
+        let desk = Size::new(1920, 1080);
+        let p = |x: f64, y: f64| Point::new(x, y);
+        let cases: Vec<(Action, Platform, Size)> = vec![
+            (Action::Mobile(MobileAction::Click { coordinate: p(540.0, 1200.0) }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::LongPress { coordinate: p(100.0, 300.0), time: None }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::Swipe { coordinate: p(540.0, 1800.0), coordinate2: p(540.0, 600.0) }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::Type { text: "it's \"done\"\n".into() }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::Open { text: "Clock".into() }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::SystemButton { button: SystemButton::Back }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::SystemButton { button: SystemButton::Home }), Platform::Mobile, phone),
+            (Action::Mobile(MobileAction::Terminate { status: TerminateStatus::Success }), Platform::Mobile, phone),
+            (Action::Computer(ComputerAction::LeftClick { coordinate: Some(p(960.0, 540.0)) }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::DoubleClick { coordinate: Some(p(10.0, 20.0)) }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::RightClick { coordinate: Some(p(1900.0, 1000.0)) }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::LeftClickDrag { start: Some(p(0.0, 0.0)), coordinate: p(960.0, 540.0) }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::Key { keys: vec!["ctrl".into(), "s".into()] }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::Type { text: "a\nb".into() }), Platform::Web, desk),
+            (Action::Computer(ComputerAction::Scroll { pixels: -5.0, coordinate: Some(p(960.0, 540.0)) }), Platform::Desktop, desk),
+            (Action::Computer(ComputerAction::Terminate { status: TerminateStatus::Success }), Platform::Desktop, desk),
+        ];
+        for (action, platform, screen) in cases {
+            let text = render_response(&action, Some("a plan"), platform, screen).unwrap_or_else(|e| panic!("{action:?}: {e}"));
+            let (back, thought) = parse_action(&text, platform, screen, screen).unwrap_or_else(|e| panic!("{text}: {e}"));
+            assert_eq!(thought.as_deref(), Some("a plan"));
+            // Coordinates go through the smart-resized grid and back: within a pixel.
+            let close = match (action.point(), back.point()) {
+                (Some(a), Some(b)) => (a.x - b.x).abs() <= 1.0 && (a.y - b.y).abs() <= 1.0,
+                (None, None) => back == action,
+                _ => false,
+            };
+            assert!(close && back.kind() == action.kind(), "{text}\n{action:?}\n{back:?}");
+        }
+        let cursor_drag = Action::Computer(ComputerAction::LeftClickDrag { start: None, coordinate: p(1.0, 1.0) });
+        assert!(render_response(&cursor_drag, None, Platform::Desktop, desk).is_err(), "UI-TARS drags need a start");
     }
 
     #[test]

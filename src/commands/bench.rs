@@ -50,18 +50,18 @@ fn policy(p: OnBadRow) -> BadRowPolicy {
     }
 }
 
-fn runtime(threads: usize) -> Result<tokio::runtime::Runtime> {
+pub(super) fn runtime(threads: usize) -> Result<tokio::runtime::Runtime> {
     tokio::runtime::Builder::new_multi_thread().worker_threads(threads.max(1)).enable_all().build().context("starting the async runtime")
 }
 
-fn cores() -> usize {
+pub(super) fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)
 }
 
-struct Bar(ProgressBar);
+pub(super) struct Bar(pub(super) ProgressBar);
 
 impl Bar {
-    fn new(quiet: bool, what: &str) -> Bar {
+    pub(super) fn new(quiet: bool, what: &str) -> Bar {
         let bar = ProgressBar::with_draw_target(Some(0), if quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr() });
         if let Ok(style) =
             ProgressStyle::with_template(&format!("{{spinner}} [{{elapsed_precise}}] {{bar:36}} {{pos}}/{{len}} {what}  {{per_sec}}  eta {{eta}}  {{msg}}"))

@@ -2,6 +2,7 @@
 
 mod bench;
 mod env;
+mod flywheel;
 mod inspect;
 mod perf;
 mod run;
@@ -21,6 +22,7 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
         Command::Run(args) => run::run(args, cli.quiet),
         Command::Synth(args) => synth::synth(args, cli.quiet),
+        Command::Flywheel(args) => flywheel::flywheel(args, cli.quiet),
         Command::Report(args) => report(args),
         Command::Tasks(args) => tasks(args),
         Command::Components => components(),

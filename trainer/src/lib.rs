@@ -7,8 +7,11 @@
 //!   (actions after completion, premature terminate), IEL (wrong elements) — annotated with
 //!   rationales and written as an OS-Critic Bench corpus plus LLaMA-Factory and ms-swift SFT files.
 //!
+//! - [`flywheel`]: **filtering** agent runs with a critic's verdicts (recorded online or replayed)
+//!   into the agent's SFT conversations and preference pairs, with a quality report against step
+//!   labels. The conversations come from the agents' own prompt builders, passed in by the binary.
+//!
 //! # What it will own
-//! - **Filtering** recorded trajectories with a critic into SFT data (the data flywheel).
 //! - **Training**: SFT, then CP-GRPO (accuracy, format and consistency rewards, α = 0.9, β = 0.05,
 //!   γ = 0.05), natively for small runs and as exports (LLaMA-Factory, EasyR1, verl) for 7B runs.
 //!
@@ -18,4 +21,5 @@
 //! - Run an environment: synthesis reads recorded trajectories only (simulator validation of its
 //!   samples lives in the binary, which may wire both).
 
+pub mod flywheel;
 pub mod synth;

@@ -1,0 +1,260 @@
+//! `precritic flywheel` end to end: the embedded default, filters checked against the journal's
+//! own labels and decisions (never a step that did not execute, never a bad step under the
+//! oracle), exported prompts equal to what the online agents sent a real loopback server, pairs
+//! from one step of one episode, and bad input.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod support;
+mod util;
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use serde_json::{json, Value};
+use support::http_server::{Response, Server};
+use util::{journal, read_json, Sandbox};
+
+fn lines(p: &Path) -> Vec<Value> {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// (task, seed, agent, critic, step).
+type StepKey = (String, u64, String, String, u64);
+
+/// StepKey → (executed attempt, that attempt's label acceptable).
+fn executed_steps(run: &Path) -> HashMap<StepKey, (u64, Option<bool>)> {
+    let events = journal(run);
+    let mut labels: HashMap<(StepKey, u64), Option<bool>> = HashMap::new();
+    let key = |e: &Value| {
+        (
+            e["cell"]["task"].as_str().unwrap().to_string(),
+            e["cell"]["seed"].as_u64().unwrap(),
+            e["cell"]["agent"].as_str().unwrap().to_string(),
+            e["cell"]["critic"].as_str().unwrap().to_string(),
+        )
+    };
+    for e in events.iter().filter(|e| e["event"] == "attempt") {
+        let (t, s, a, c) = key(e);
+        let step = e["step"].as_u64().unwrap();
+        labels.insert(((t, s, a, c, step), e["attempt"].as_u64().unwrap()), e["label"]["acceptable"].as_bool());
+    }
+    let mut out = HashMap::new();
+    for e in events.iter().filter(|e| e["event"] == "decision") {
+        let Some(n) = e["executed"].as_u64() else { continue };
+        let (t, s, a, c) = key(e);
+        let step = e["step"].as_u64().unwrap();
+        let label = labels.get(&((t.clone(), s, a.clone(), c.clone(), step), n)).copied().flatten();
+        out.insert((t, s, a, c, step), (n, label));
+    }
+    out
+}
+
+fn prov_key(p: &Value) -> StepKey {
+    (
+        p["task"].as_str().unwrap().into(),
+        p["seed"].as_u64().unwrap(),
+        p["agent"].as_str().unwrap().into(),
+        p["run_critic"].as_str().unwrap().into(),
+        p["step"].as_u64().unwrap(),
+    )
+}
+
+#[test]
+fn the_default_filters_a_simulator_run_and_its_kept_steps_match_the_journal() {
+    let sb = Sandbox::new();
+    let ran = sb.run(&["-q", "flywheel", "--out", "fw", "--json"]).expect_code(0);
+    let v: Value = serde_json::from_str(&ran.stdout).unwrap();
+    let filters = v["report"]["filters"].as_array().unwrap();
+    let find =
+        |judge: &str, policy: &str| filters.iter().find(|f| f["judge"] == judge && f["policy"] == policy).unwrap_or_else(|| panic!("no {judge} {policy}"));
+    let none = find("none", "steps");
+    assert_eq!(none["steps"]["kept"], none["steps"]["total"], "`none` keeps every executed step");
+    assert!(none["labels"]["bad"]["total"].as_u64().unwrap() > 50, "the scripted agent errs, so there is something to filter");
+    let oracle = find("oracle", "steps");
+    assert_eq!(oracle["labels"]["bad"]["kept"], 0);
+    assert_eq!(oracle["labels"]["precision"], 1.0);
+    let rules = find("rules", "steps");
+    assert!(rules["labels"]["precision"].as_f64().unwrap() > none["labels"]["precision"].as_f64().unwrap());
+    let all = find("rules", "all");
+    assert!(all["steps"]["kept"].as_u64().unwrap() < rules["steps"]["kept"].as_u64().unwrap(), "whole trajectories keep less than single steps");
+
+    // Every kept sample is an executed step, and under the oracle an acceptable one — read from
+    // the journal, not from the report.
+    let executed = executed_steps(&sb.path("fw/sim-run"));
+    let info = read_json(&sb.path("fw/dataset_info.json"));
+    for (judge, policy) in [("oracle", "steps"), ("rules", "steps"), ("none", "all")] {
+        let name = format!("flywheel_{judge}_{policy}");
+        let file = sb.path("fw").join(info[&name]["file_name"].as_str().unwrap());
+        let samples = lines(&file);
+        assert_eq!(samples.len() as u64, find(judge, policy)["samples_written"].as_u64().unwrap());
+        for s in &samples {
+            let p = &s["provenance"];
+            let (attempt, acceptable) = executed.get(&prov_key(p)).unwrap_or_else(|| panic!("{p} is not an executed step"));
+            assert_eq!(p["attempt"].as_u64().unwrap(), *attempt, "the sample is the attempt that executed");
+            if judge == "oracle" {
+                assert_eq!(*acceptable, Some(true), "the oracle kept a bad step: {p}");
+            }
+            for img in s["images"].as_array().unwrap() {
+                assert!(sb.path("fw").join(img.as_str().unwrap()).is_file(), "{img} is missing");
+            }
+            let conv = s["conversations"].as_array().unwrap();
+            assert_eq!(conv.last().unwrap()["from"], "gpt");
+            assert!(conv.last().unwrap()["value"].as_str().unwrap().starts_with("<tool_call>\n{\"name\": "), "{s}");
+        }
+    }
+    let yaml = std::fs::read_to_string(sb.path("fw/oracle/steps/llamafactory_sft.yaml")).unwrap();
+    for want in ["mask_history: true", "image_min_pixels: 3136", "image_max_pixels: 12845056", "dataset: flywheel_oracle_steps", "template: qwen2_vl"] {
+        assert!(yaml.contains(want), "{want} not in\n{yaml}");
+    }
+    // `flywheel report` re-reads what was written.
+    let md = sb.run(&["flywheel", "report", "fw"]).expect_code(0).stdout;
+    assert!(md.contains("| oracle | steps |") && md.contains("| contacts.add |"), "{md}");
+}
+
+/// A loopback model server for `qwen2.5-vl` or `ui-tars-1.5` agents on one phone task: open
+/// Settings, then finish. Every request's messages are kept.
+fn agent_server(kind: &'static str) -> (Server, Arc<Mutex<Vec<Value>>>) {
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let log = seen.clone();
+    let server = Server::start(move |r| {
+        let body = r.json();
+        let messages = body["messages"].clone();
+        let first = messages.as_array().unwrap().iter().filter(|m| m["role"] == "assistant").count() == 0;
+        let text: String = messages
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|m| m["content"].as_array().cloned().unwrap_or_default())
+            .filter_map(|p| p["text"].as_str().map(str::to_string))
+            .collect();
+        log.lock().unwrap().push(messages);
+        let content = match kind {
+            "qwen" if text.contains("current device): None") => {
+                "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"open\", \"text\": \"Settings\"}}\n</tool_call>".to_string()
+            }
+            "qwen" => "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"terminate\", \"status\": \"success\"}}\n</tool_call>".to_string(),
+            _ if first => "Thought: The settings live in their own app.\nAction: open_app(app_name='Settings')".to_string(),
+            _ => "Thought: Done.\nAction: finished(content='done')".to_string(),
+        };
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
+    });
+    (server, seen)
+}
+
+/// A sent message as the export writes it: text parts as they are, each image as `<image>`.
+fn flatten(m: &Value) -> (String, String) {
+    let text = match &m["content"] {
+        Value::String(s) => s.clone(),
+        Value::Array(parts) => {
+            parts.iter().map(|p| if p["type"] == "image_url" { "<image>".to_string() } else { p["text"].as_str().unwrap_or("").to_string() }).collect()
+        }
+        _ => String::new(),
+    };
+    (m["role"].as_str().unwrap().to_string(), text)
+}
+
+/// Consecutive messages of one role joined by a newline (what LLaMA-Factory needs).
+fn alternating(messages: &[(String, String)]) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
+    for (r, t) in messages {
+        match out.last_mut() {
+            Some((lr, lt)) if lr == r && r != "system" => {
+                lt.push('\n');
+                lt.push_str(t);
+            }
+            _ => out.push((r.clone(), t.clone())),
+        }
+    }
+    out
+}
+
+#[test]
+fn exported_prompts_are_what_the_online_agents_sent() {
+    for (kind, agent_name, format) in [("qwen", "qwen2.5-vl", "qwen2.5-vl"), ("uitars", "ui-tars-1.5", "ui-tars")] {
+        let (server, seen) = agent_server(kind);
+        let sb = Sandbox::new();
+        let agent = format!("{agent_name}:{}", server.url("/v1"));
+        sb.run(&["-q", "run", "--tasks", "settings.dark_theme", "--seeds", "1", "--agent", &agent, "--critics", "none", "--run-dir", "r", "--no-cache"])
+            .expect_code(0);
+        let requests = seen.lock().unwrap().clone();
+        assert_eq!(requests.len(), 2, "{kind}: one request per step");
+        sb.run(&["-q", "flywheel", "filter", "r", "--format", format, "--out", "fw"]).expect_code(0);
+        let samples = lines(&sb.path("fw/recorded/steps/swift.jsonl"));
+        assert_eq!(samples.len(), 2, "{kind}: both executed steps (the `none` critic said Yes)");
+        for (i, (sample, request)) in samples.iter().zip(&requests).enumerate() {
+            let sent: Vec<(String, String)> = request.as_array().unwrap().iter().map(flatten).collect();
+            let exported: Vec<(String, String)> = sample["messages"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|m| (m["role"].as_str().unwrap().to_string(), m["content"].as_str().unwrap().to_string()))
+                .collect();
+            let (answer, prompt) = exported.split_last().unwrap();
+            assert_eq!(prompt, alternating(&sent).as_slice(), "{kind} step {}: the exported prompt is the online one", i + 1);
+            assert_eq!(answer.0, "assistant");
+            let images = sent.iter().map(|(_, t)| t.matches("<image>").count()).sum::<usize>();
+            assert_eq!(sample["images"].as_array().unwrap().len(), images, "{kind}: one file per image sent");
+        }
+        // The agent's own answers are kept verbatim when the format is its own.
+        let answer = samples[0]["messages"].as_array().unwrap().last().unwrap()["content"].as_str().unwrap().to_string();
+        assert!(answer.contains("Settings"), "{answer}");
+    }
+}
+
+#[test]
+fn pairs_come_from_one_step_and_answer_its_original_prompt() {
+    let sb = Sandbox::new();
+    // The scripted agent errs; `rules` rejects some proposals and a regeneration executes.
+    sb.run(&["-q", "run", "--critics", "rules", "--seeds", "2", "--run-dir", "r"]).expect_code(0);
+    sb.run(&["-q", "flywheel", "filter", "r", "--policy", "steps,cut", "--format", "ui-tars", "--out", "fw"]).expect_code(0);
+    let pairs = lines(&sb.path("fw/recorded/pairs_llamafactory.jsonl"));
+    assert!(pairs.len() > 10, "rejections followed by an accepted regeneration: {}", pairs.len());
+    let executed = executed_steps(&sb.path("r"));
+    let sft: Vec<Value> = lines(&sb.path("fw/recorded/steps/llamafactory.jsonl"));
+    let sft_by_step: BTreeMap<StepKey, &Value> = sft.iter().map(|s| (prov_key(&s["provenance"]), s)).collect();
+    for p in &pairs {
+        let prov = &p["provenance"];
+        let (attempt, _) = executed[&prov_key(prov)];
+        assert_eq!(prov["attempt"].as_u64().unwrap(), attempt, "chosen is the attempt that executed");
+        assert!(prov["rejected_attempt"].as_u64().unwrap() != attempt);
+        assert_ne!(p["chosen"]["value"], p["rejected"]["value"]);
+        let text = p["conversations"].to_string();
+        assert!(!text.contains("not accepted"), "the regeneration feedback is not part of the prompt");
+        // The same prompt as the step's SFT sample.
+        let s = sft_by_step[&prov_key(prov)];
+        let conv = s["conversations"].as_array().unwrap();
+        assert_eq!(p["conversations"].as_array().unwrap().as_slice(), &conv[..conv.len() - 1]);
+        assert_eq!(s["images"], p["images"]);
+        assert_eq!(p["chosen"], conv[conv.len() - 1]);
+    }
+    let info = read_json(&sb.path("fw/dataset_info.json"));
+    assert_eq!(info["flywheel_recorded_pairs"]["ranking"], true);
+    assert!(std::fs::read_to_string(sb.path("fw/recorded/llamafactory_dpo.yaml")).unwrap().contains("stage: dpo"));
+}
+
+#[test]
+fn foreign_and_empty_run_directories_are_clear_errors_that_write_nothing() {
+    let sb = Sandbox::new();
+    std::fs::create_dir_all(sb.path("foreign")).unwrap();
+    std::fs::write(sb.path("foreign/notes.txt"), "hello").unwrap();
+    let err = sb.run(&["-q", "flywheel", "filter", "foreign", "--out", "fw"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("foreign"), "{}", err.stderr);
+    assert!(!sb.path("fw").exists(), "nothing written");
+
+    sb.run(&["-q", "run", "--tasks", "settings.toggle", "--seeds", "1", "--critics", "none", "--run-dir", "r"]).expect_code(0);
+    // Keep only the journal's first event: no episode finished, so no step executed.
+    let j = std::fs::read_to_string(sb.path("r/journal.jsonl")).unwrap();
+    std::fs::write(sb.path("r/journal.jsonl"), format!("{}\n", j.lines().next().unwrap())).unwrap();
+    let err = sb.run(&["-q", "flywheel", "filter", "r", "--out", "fw"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("no executed steps"), "{}", err.stderr);
+    assert!(!sb.path("fw").exists(), "nothing written");
+    let err = sb.run(&["-q", "flywheel", "filter", "r", "--critic", "rules", "--policy", "most", "--out", "fw"]);
+    assert!(err.stderr.contains("--policy"), "{}", err.stderr);
+}
