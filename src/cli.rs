@@ -22,7 +22,7 @@ pub(crate) struct Cli {
 #[derive(Debug, Subcommand)]
 pub(crate) enum Command {
     /// Run agents x critics over tasks and seeds through the pre-critic loop (the main job).
-    Run(RunArgs),
+    Run(Box<RunArgs>),
     /// Synthesize critic training data (positives and OF/IESR/MTT/IEL negatives with rationales)
     /// from trajectory datasets and runs; with no --from, from a fresh simulator run.
     Synth(SynthArgs),
@@ -287,6 +287,11 @@ pub(crate) struct RunArgs {
     /// Tasks: `all`, ids, or patterns with `*` (e.g. `contacts.*,shop.checkout`).
     #[arg(long, default_value = "all")]
     pub tasks: String,
+    /// Instruction-only tasks from a JSONL file (`flywheel tasks` writes one: `id`, `app`,
+    /// `platform`, `instruction` per line) instead of the environment's own tasks. Nothing checks
+    /// them: their episodes are recorded as unscored (simulator apps, AndroidWorld apps).
+    #[arg(long, value_name = "FILE", conflicts_with = "tasks")]
+    pub tasks_file: Option<PathBuf>,
     /// Only tasks of these platforms (comma-separated: mobile, desktop, web).
     #[arg(long)]
     pub platform: Option<String>,
@@ -658,6 +663,41 @@ pub(crate) enum FlywheelCommand {
     Filter(FlywheelFilterArgs),
     /// Print the report of a flywheel output directory.
     Report(FlywheelReportArgs),
+    /// Have a model write diverse, feasible instructions for an environment's apps (a tasks
+    /// JSONL for `run --tasks-file`); de-duplicated, resumable.
+    Tasks(Box<FlywheelTasksArgs>),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct FlywheelTasksArgs {
+    /// The model that writes the tasks (`gpt-4o`, `openai:MODEL@URL`, ...).
+    #[arg(long)]
+    pub model: String,
+    /// The environment whose apps the tasks are for.
+    #[arg(long, default_value = "sim")]
+    pub env: String,
+    #[command(flatten)]
+    pub real: RealEnvArgs,
+    /// Only these apps (comma-separated; default: every app of the environment).
+    #[arg(long)]
+    pub apps: Option<String>,
+    /// How many tasks in all.
+    #[arg(short = 'n', long, default_value_t = 50)]
+    pub count: usize,
+    /// Tasks asked for per model call.
+    #[arg(long, default_value_t = 10)]
+    pub per_call: usize,
+    /// The tasks JSONL; an existing file is continued, not overwritten.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Varies the calls (part of each request's cache key).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Sampling temperature.
+    #[arg(long, default_value_t = 1.0)]
+    pub temperature: f64,
+    #[command(flatten)]
+    pub models: ModelArgs,
 }
 
 #[derive(Debug, Args)]

@@ -225,3 +225,45 @@ fn env_check_and_unreachable_servers() {
     assert!(out.stderr.contains("127.0.0.1:9") && out.stderr.contains("cannot connect"), "{}", out.stderr);
     assert!(!sb.path("run").exists(), "nothing is created for a run that cannot start");
 }
+
+#[test]
+fn instruction_only_tasks_go_home_run_and_stay_unscored() {
+    let state = Arc::new(Mutex::new(Device::default()));
+    let server = fake_android(state.clone());
+    let sb = Sandbox::new();
+    let url = server.url("");
+    std::fs::write(
+        sb.path("tasks.jsonl"),
+        "{\"id\": \"gen/contacts/0\", \"app\": \"ContactsAddContact\", \"platform\": \"mobile\", \"instruction\": \"Add a contact named Ada Lovelace.\"}\n",
+    )
+    .unwrap();
+    let m = |v: Value| json!({"name": "mobile_use", "arguments": v});
+    let actions = json!({"gen/contacts/0": [m(json!({"action": "click", "coordinate": [5, 6]})), m(json!({"action": "terminate", "status": "success"}))]});
+    std::fs::write(sb.path("actions.json"), actions.to_string()).unwrap();
+    sb.run(&[
+        "-q",
+        "run",
+        "--env",
+        "androidworld",
+        "--androidworld-url",
+        &url,
+        "--tasks-file",
+        "tasks.jsonl",
+        "--agent",
+        "actions:actions.json",
+        "--critics",
+        "none",
+        "--seeds",
+        "1",
+        "--run-dir",
+        "run",
+    ])
+    .expect_code(0);
+    let report = read_json(&sb.path("run/report.json"));
+    let cell = &report["cells"][0];
+    assert_eq!((cell["status"].as_str(), cell["steps"].as_u64()), (Some("unscored"), Some(2)));
+    assert_eq!(cell["instruction"], "Add a contact named Ada Lovelace.");
+    let d = state.lock().unwrap();
+    assert!(d.initialized.is_empty() && d.torn_down.is_empty(), "no AndroidWorld task is initialised, scored or torn down");
+    assert_eq!(d.actions.len(), 2);
+}

@@ -257,4 +257,147 @@ fn foreign_and_empty_run_directories_are_clear_errors_that_write_nothing() {
     assert!(!sb.path("fw").exists(), "nothing written");
     let err = sb.run(&["-q", "flywheel", "filter", "r", "--critic", "rules", "--policy", "most", "--out", "fw"]);
     assert!(err.stderr.contains("--policy"), "{}", err.stderr);
+    // A run directory another precritic version wrote.
+    let manifest = std::fs::read_to_string(sb.path("r/manifest.json")).unwrap().replace("\"format_version\": 1,", "\"format_version\": 99,");
+    std::fs::write(sb.path("r/manifest.json"), manifest).unwrap();
+    let err = sb.run(&["-q", "flywheel", "filter", "r", "--out", "fw"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("99") && err.stderr.contains("version"), "{}", err.stderr);
+    assert!(!sb.path("fw").exists(), "nothing written");
+}
+
+/// A loopback model that writes Clock tasks (with repeats, numbering and chatter), and, as an
+/// agent, opens the Clock app and then finishes.
+fn task_writer_and_agent() -> (Server, Arc<Mutex<usize>>) {
+    let calls = Arc::new(Mutex::new(0usize));
+    let count = calls.clone();
+    let server = Server::start(move |r| {
+        let body = r.json();
+        let text: String = body["messages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|m| match &m["content"] {
+                Value::String(s) => vec![s.clone()],
+                Value::Array(parts) => parts.iter().filter_map(|p| p["text"].as_str().map(str::to_string)).collect(),
+                _ => vec![],
+            })
+            .collect();
+        let content = if text.contains("You write tasks for a GUI agent") {
+            let mut n = count.lock().unwrap();
+            *n += 1;
+            let k = *n;
+            assert!(text.contains("\"Clock\"") && text.contains("Answer with the tasks only"), "the task prompt: {text}");
+            // Each call: two new tasks, one repeat of the call before, one line of chatter.
+            format!("Sure! Here are tasks:\n1. Set an alarm for {k}:00 AM labelled Run {k}.\n2. Start a timer of {k} minutes.\n3. Set an alarm for {}:00 AM labelled run {}\n", k.max(2) - 1, k.max(2) - 1)
+        } else if text.contains("current device): None") {
+            "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"open\", \"text\": \"Clock\"}}\n</tool_call>".to_string()
+        } else {
+            "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"terminate\", \"status\": \"success\"}}\n</tool_call>".to_string()
+        };
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
+    });
+    (server, calls)
+}
+
+#[test]
+fn generated_tasks_run_unscored_through_run_report_viewer_resume_and_filter() {
+    let (server, calls) = task_writer_and_agent();
+    let sb = Sandbox::new();
+    let model = format!("qwen2.5-vl:{}", server.url("/v1"));
+    sb.run(&[
+        "-q",
+        "flywheel",
+        "tasks",
+        "--model",
+        &model,
+        "--env",
+        "sim",
+        "--apps",
+        "clock",
+        "-n",
+        "5",
+        "--per-call",
+        "3",
+        "--out",
+        "tasks.jsonl",
+        "--no-cache",
+    ])
+    .expect_code(0);
+    let tasks = lines(&sb.path("tasks.jsonl"));
+    assert_eq!(tasks.len(), 5);
+    let mut seen = std::collections::HashSet::new();
+    for t in &tasks {
+        assert_eq!((t["app"].as_str(), t["platform"].as_str(), t["env"].as_str()), (Some("Clock"), Some("mobile"), Some("sim")));
+        let norm = t["instruction"].as_str().unwrap().to_lowercase().replace('.', "");
+        assert!(seen.insert(norm), "a repeat was kept: {t}");
+        assert!(!t["instruction"].as_str().unwrap().starts_with(char::is_numeric), "numbering stripped: {t}");
+    }
+    // Asking for more continues the file.
+    let before = *calls.lock().unwrap();
+    sb.run(&["-q", "flywheel", "tasks", "--model", &model, "--apps", "clock", "-n", "7", "--per-call", "3", "--out", "tasks.jsonl", "--no-cache"])
+        .expect_code(0);
+    assert_eq!(lines(&sb.path("tasks.jsonl"))[..5], tasks[..], "the first five are kept as they were");
+    assert_eq!(lines(&sb.path("tasks.jsonl")).len(), 7);
+    assert!(*calls.lock().unwrap() > before);
+
+    // Running them: episodes end at terminate and are unscored, never failures.
+    let agent = format!("qwen2.5-vl:{}", server.url("/v1"));
+    let args = ["-q", "run", "--tasks-file", "tasks.jsonl", "--seeds", "1", "--agent", &agent, "--critics", "none", "--run-dir", "r", "--no-cache"];
+    sb.run(&args).expect_code(0);
+    let report = read_json(&sb.path("r/report.json"));
+    assert_eq!(report["run"]["unscored"], 7);
+    assert_eq!(report["run"]["finished"], 0);
+    let g = &report["groups"][0];
+    assert_eq!((g["episodes"].as_u64(), g["unscored"].as_u64(), g["successes"].as_u64()), (Some(0), Some(7), Some(0)));
+    assert_eq!(g["steps"], 14, "their steps count in the step statistics");
+    assert!(report["cells"].as_array().unwrap().iter().all(|c| c["status"] == "unscored" && c["score"].is_null() && c["success"] == false));
+    let md = std::fs::read_to_string(sb.path("r/report.md")).unwrap();
+    assert!(md.contains("7 unscored"), "{md}");
+    let data = std::fs::read_to_string(sb.path("r/viewer/data/index.js")).unwrap();
+    assert!(data.contains("\"unscored\""), "the viewer's data marks them");
+    // Resuming finds nothing to do.
+    let ends = |j: &[Value]| j.iter().filter(|e| e["event"] == "cell_end").count();
+    assert_eq!(ends(&journal(&sb.path("r"))), 7);
+    let again = sb.run(&args[1..]).expect_code(0);
+    assert!(again.stdout.contains("(0 run now, 7 already done)"), "{}", again.stdout);
+    assert_eq!(ends(&journal(&sb.path("r"))), 7, "nothing ran again");
+    // The flywheel keeps them under +success (no score to fail).
+    sb.run(&["-q", "flywheel", "filter", "r", "--policy", "steps+success", "--out", "fw"]).expect_code(0);
+    assert_eq!(lines(&sb.path("fw/recorded/steps_success/llamafactory.jsonl")).len(), 14);
+    // A task file naming an app the environment lacks is an error naming file, line and field.
+    std::fs::write(
+        sb.path("bad.jsonl"),
+        "{\"id\": \"x\", \"app\": \"clock\", \"instruction\": \"Set an alarm\"}\n{\"id\": \"y\", \"app\": \"fax\", \"instruction\": \"Send a fax\"}\n",
+    )
+    .unwrap();
+    let err = sb.run(&["-q", "run", "--tasks-file", "bad.jsonl", "--agent", &agent, "--run-dir", "r2"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("bad.jsonl, line 2, field `app`") && err.stderr.contains("fax"), "{}", err.stderr);
+}
+
+#[test]
+fn the_llamafactory_goldens_were_made_from_what_the_export_writes_now() {
+    // trainer/tests/llamafactory_parity.rs checks precritic's token ids against LLaMA-Factory's on
+    // these rows; this checks the rows are still what `flywheel filter` writes.
+    let golden = read_json(&Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/golden/llamafactory_sft.json"));
+    let sb = Sandbox::new();
+    let mut run: Vec<&str> = vec!["-q"];
+    run.extend(golden["run"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()));
+    run.push("r");
+    sb.run(&run).expect_code(0);
+    for format in ["ui-tars", "qwen2.5-vl"] {
+        sb.run(&["-q", "flywheel", "filter", "r", "--format", format, "--out", format]).expect_code(0);
+        let now = lines(&sb.path(&format!("{format}/recorded/steps/llamafactory.jsonl")));
+        let bounds = &golden["config_bounds"][format];
+        let then: Vec<&Value> =
+            golden["cases"].as_array().unwrap().iter().filter(|c| c["format"] == format && &c["image_bounds"] == bounds).map(|c| &c["row"]).collect();
+        assert_eq!(now.len(), then.len(), "{format}");
+        for (a, b) in now.iter().zip(then) {
+            assert_eq!(a, b, "{format}: the export changed since the goldens were made; re-run scripts/golden_llamafactory.py");
+        }
+    }
 }

@@ -235,7 +235,7 @@ mod tests {
     }
 
     async fn judge(c: &Composite, with_label: bool) -> Critique {
-        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
+        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None, instruction: None };
         let obs = Observation {
             platform: Platform::Mobile,
             instruction: "t".into(),

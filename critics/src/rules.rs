@@ -207,7 +207,7 @@ mod tests {
     }
 
     fn outcome(obs: &Observation, history: &[HistoryEntry], action: &Action) -> RuleOutcome {
-        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
+        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None, instruction: None };
         let ctx = CriticContext { task: &task, observation: obs, history, step: 2, attempt: 1, seed: 0, label: None, recorded: None };
         check(&ctx, action)
     }
@@ -300,7 +300,7 @@ mod tests {
 
     #[tokio::test]
     async fn an_abstention_is_neither_yes_nor_no() {
-        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None };
+        let task = TaskInfo { id: "t".into(), platform: Platform::Mobile, app: "a".into(), title: "t".into(), max_steps: None, instruction: None };
         let mut obs = screen(vec![]);
         obs.elements = None;
         let ctx = CriticContext { task: &task, observation: &obs, history: &[], step: 1, attempt: 1, seed: 0, label: None, recorded: None };

@@ -180,4 +180,16 @@ pub struct TaskInfo {
     /// The environment's default step budget for this task, if it has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_steps: Option<usize>,
+    /// For a task that is an instruction alone (`run --tasks-file`, e.g. one `flywheel tasks`
+    /// wrote): the instruction. Nothing checks such a task, so its episodes are *unscored* —
+    /// neither successes nor failures.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instruction: Option<String>,
+}
+
+impl TaskInfo {
+    /// Whether the environment evaluates the task (false for instruction-only tasks).
+    pub fn is_scored(&self) -> bool {
+        self.instruction.is_none()
+    }
 }

@@ -177,8 +177,8 @@ pub struct EpisodeError {
 pub struct EpisodeSummary {
     /// The instruction the environment gave.
     pub instruction: String,
-    /// The environment's score in `[0, 1]`.
-    pub score: f64,
+    /// The environment's score in `[0, 1]`; `None` for an instruction-only (unscored) task.
+    pub score: Option<f64>,
     /// Executed steps.
     pub steps: usize,
     /// Why it ended.
@@ -376,9 +376,15 @@ pub async fn run_episode(
     if !matches!(stop_reason, StopReason::AllRejected | StopReason::NoParseableAction) {
         observer.observation(executed_steps + 1, &obs).await.map_err(|e| fail(FailedRole::Journal, executed_steps + 1, e))?;
     }
-    let score = env.evaluate().await.map_err(|e| fail(FailedRole::Environment, executed_steps, e))?;
-    if !(0.0..=1.0).contains(&score) || score.is_nan() {
-        return Err(fail(FailedRole::Environment, executed_steps, ComponentError::fatal(format!("evaluate() returned {score}, outside [0, 1]"))));
-    }
+    // An instruction-only task has no checker: its episode ends unscored, never evaluated.
+    let score = if setup.task.is_scored() {
+        let score = env.evaluate().await.map_err(|e| fail(FailedRole::Environment, executed_steps, e))?;
+        if !(0.0..=1.0).contains(&score) || score.is_nan() {
+            return Err(fail(FailedRole::Environment, executed_steps, ComponentError::fatal(format!("evaluate() returned {score}, outside [0, 1]"))));
+        }
+        Some(score)
+    } else {
+        None
+    };
     Ok(EpisodeSummary { instruction, score, steps: executed_steps, stop_reason, agent_usage, critic_usage, final_screenshot: obs.screenshot.reference() })
 }

@@ -363,7 +363,7 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
                 try_no,
                 status: CellStatus::Finished,
                 instruction: summary.instruction,
-                score: Some(summary.score),
+                score: summary.score,
                 steps: summary.steps,
                 stop_reason: Some(summary.stop_reason),
                 error: None,
@@ -371,7 +371,7 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
                 final_screenshot: Some(summary.final_screenshot),
                 elapsed_ms,
             },
-            CellOutcome { status: CellStatus::Finished, score: Some(summary.score), steps: summary.steps, error: None },
+            CellOutcome { status: CellStatus::Finished, score: summary.score, steps: summary.steps, error: None },
         ),
         Err(err) => {
             if err.role == FailedRole::Journal {

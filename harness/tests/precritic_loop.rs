@@ -144,7 +144,7 @@ impl EpisodeObserver for Recorder {
 }
 
 fn task() -> TaskInfo {
-    TaskInfo { id: "count".into(), platform: Platform::Mobile, app: "test".into(), title: "count".into(), max_steps: Some(6) }
+    TaskInfo { id: "count".into(), platform: Platform::Mobile, app: "test".into(), title: "count".into(), max_steps: Some(6), instruction: None }
 }
 
 async fn play(agent: &QueueAgent, critic: &QueueCritic, config: LoopConfig) -> (harness::precritic::EpisodeSummary, Record, Vec<Action>) {
@@ -170,7 +170,7 @@ async fn rejections_regenerate_with_feedback_and_never_enter_history() {
     let (summary, rec, executed) = play(&agent, &critic, LoopConfig::default()).await;
     assert_eq!(executed, vec![click(1.0), click(1.0), stop()], "the rejected click at x=9 never executed");
     assert_eq!(summary.stop_reason, StopReason::Terminated);
-    assert_eq!(summary.score, 1.0);
+    assert_eq!(summary.score, Some(1.0));
     let seen = agent.seen.lock().unwrap().clone();
     // (step, attempt, history length, feedback texts)
     assert_eq!(seen[0], (1, 1, 0, vec![]));
@@ -406,4 +406,34 @@ async fn the_agent_seed_depends_on_the_cell_never_on_the_critic() {
         assert_eq!(other.len(), base.len());
         assert!(other.iter().zip(&base).all(|(x, y)| x.2 != y.2), "the cell's seed, agent and task change every draw");
     }
+}
+
+/// An environment whose evaluation must never be asked for.
+struct NoChecker(Counter);
+
+#[async_trait]
+impl Environment for NoChecker {
+    async fn reset(&mut self, task: &TaskInfo, seed: u64) -> Result<Observation, ComponentError> {
+        self.0.reset(task, seed).await
+    }
+    async fn step(&mut self, action: &Action) -> Result<Transition, ComponentError> {
+        self.0.step(action).await
+    }
+    async fn evaluate(&mut self) -> Result<f64, ComponentError> {
+        Err(ComponentError::fatal("evaluate() was called for an instruction-only task"))
+    }
+}
+
+#[tokio::test]
+async fn an_instruction_only_task_ends_unscored_without_evaluation() {
+    let agent = QueueAgent::new(vec![p(click(1.0)), p(stop())]);
+    let critic = QueueCritic::new(vec![Verdict::Yes, Verdict::Yes], Privilege::None);
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = NoChecker(Counter { journal: rec.clone(), ..Counter::default() });
+    let t = TaskInfo { instruction: Some("count to one, then stop".into()), ..task() };
+    assert!(!t.is_scored());
+    let config = LoopConfig::default();
+    let setup = EpisodeSetup { task: &t, seed: 1, config: &config };
+    let summary = harness::run_episode(&mut env, &agent, &critic, setup, &mut Recorder(rec.clone())).await.unwrap();
+    assert_eq!((summary.score, summary.steps, summary.stop_reason), (None, 2, StopReason::Terminated));
 }

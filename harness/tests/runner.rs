@@ -60,7 +60,7 @@ impl EnvironmentProvider for Provider {
 }
 
 fn task(id: &str) -> TaskInfo {
-    TaskInfo { id: id.into(), platform: Platform::Mobile, app: "t".into(), title: id.into(), max_steps: Some(3) }
+    TaskInfo { id: id.into(), platform: Platform::Mobile, app: "t".into(), title: id.into(), max_steps: Some(3), instruction: None }
 }
 
 struct Finisher;

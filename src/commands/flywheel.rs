@@ -19,7 +19,7 @@ use trainer::flywheel::report::{render, Report};
 use trainer::flywheel::{judged_episodes, FlywheelError, Judge, JudgedAttempt, JudgedEpisode};
 
 use super::bench::{cores, runtime, Bar};
-use crate::cli::{AgentFormat, Cli, Command, FlywheelArgs, FlywheelCommand, FlywheelFilterArgs, FlywheelReportArgs, ModelArgs};
+use crate::cli::{AgentFormat, Cli, Command, FlywheelArgs, FlywheelCommand, FlywheelFilterArgs, FlywheelReportArgs, FlywheelTasksArgs, ModelArgs};
 use crate::registry;
 
 /// A conversation of the agents' builders, images as their stored paths.
@@ -287,10 +287,102 @@ fn default_flywheel(args: FlywheelArgs, quiet: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `flywheel tasks`: ask the model for tasks app by app, round-robin, until `--count` new ones
+/// exist; each accepted task is appended at once, so a killed run continues where it stopped.
+fn generate_tasks(args: FlywheelTasksArgs, quiet: bool) -> Result<ExitCode> {
+    use harness::model::{ChatMessage, ChatRequest, Generation, Role};
+    use trainer::flywheel::tasks::{parse_tasks, task_prompt, GeneratedTask, TaskSet};
+    if args.per_call == 0 {
+        bail!("--per-call must be at least 1");
+    }
+    let env = registry::environment(&args.env, &args.real)?.provider;
+    let all = env.tasks();
+    let mut apps: Vec<(String, harness::Platform)> = Vec::new();
+    for t in &all {
+        if !apps.iter().any(|(a, _)| *a == t.app) {
+            apps.push((t.app.clone(), t.platform));
+        }
+    }
+    if let Some(want) = &args.apps {
+        let want: Vec<&str> = want.split(',').map(str::trim).filter(|a| !a.is_empty()).collect();
+        for w in &want {
+            if !apps.iter().any(|(a, _)| a.eq_ignore_ascii_case(w)) {
+                let names: Vec<&str> = apps.iter().map(|(a, _)| a.as_str()).collect();
+                bail!("--apps: {w:?} is not an app of {} (apps: {})", args.env, names.join(", "));
+            }
+        }
+        apps.retain(|(a, _)| want.iter().any(|w| a.eq_ignore_ascii_case(w)));
+    }
+    let spec = harness::Spec::parse(&args.model).map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+    let Some((_, family, default_model, _, _)) = critics::api::KINDS.iter().find(|k| k.0 == spec.name) else {
+        let names: Vec<&str> = critics::api::KINDS.iter().map(|k| k.0).collect();
+        bail!("--model {:?}: a model spec: {}", args.model, names.join(", "));
+    };
+    let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
+    let generation = Generation { temperature: Some(args.temperature), max_tokens: Some(2048), ..Generation::default() };
+    let (endpoint, generation) =
+        harness::model::backends::resolve(&spec, *family, *default_model, &backends.config, harness::model::ImagePolicy::NATIVE_PNG, generation)
+            .map_err(|e| anyhow::anyhow!("--model: {e}"))?;
+
+    // What exists: the environment's own task titles and the file's tasks.
+    let mut existing: Vec<GeneratedTask> = Vec::new();
+    if args.out.is_file() {
+        let text = std::fs::read_to_string(&args.out).with_context(|| format!("reading {}", args.out.display()))?;
+        for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+            existing.push(serde_json::from_str(line).with_context(|| format!("{}, line {}: not a generated task", args.out.display(), i + 1))?);
+        }
+    }
+    let mut seen = TaskSet::new(all.iter().map(|t| t.title.as_str()).chain(existing.iter().map(|t| t.instruction.as_str())));
+    let rt = runtime(2)?;
+    let log = harness::jsonl::AppendLog::open(&args.out, true, |_, _| Ok(()))?.0;
+    let mut made = existing.len();
+    let mut dry_rounds = 0;
+    let mut round = 0usize;
+    while made < args.count {
+        let (app, platform) = &apps[round % apps.len()];
+        let examples: Vec<String> = all.iter().filter(|t| t.app == *app).map(|t| t.title.clone()).collect();
+        let mine: Vec<String> = existing.iter().filter(|t| t.app == *app).map(|t| t.instruction.clone()).collect();
+        let prompt = task_prompt(platform.as_str(), app, &examples, &mine, args.per_call.min(args.count - made));
+        let request = ChatRequest { messages: vec![ChatMessage::text(Role::User, prompt)], generation: generation.clone() };
+        let key = format!("flywheel-tasks|{}|{}|{round}", args.seed, mine.len());
+        let answer = rt.block_on(backends.client.chat(&endpoint, &request, &key)).map_err(|e| anyhow::anyhow!("the task model's call failed: {e}"))?;
+        let mut added = 0;
+        for instruction in parse_tasks(&answer.text) {
+            if made >= args.count || !seen.insert(&instruction) {
+                continue;
+            }
+            let n = existing.iter().filter(|t| t.app == *app).count();
+            let task = GeneratedTask {
+                id: format!("gen/{app}/{n}"),
+                env: args.env.clone(),
+                app: app.clone(),
+                platform: platform.as_str().to_string(),
+                instruction,
+                model: args.model.clone(),
+            };
+            log.append(&task, true)?;
+            existing.push(task);
+            made += 1;
+            added += 1;
+        }
+        // A model that keeps repeating itself stops the loop rather than spinning.
+        dry_rounds = if added == 0 { dry_rounds + 1 } else { 0 };
+        if dry_rounds >= 3 * apps.len().max(1) {
+            bail!("the model gave no new task in {dry_rounds} calls in a row; {made} of {} written to {}", args.count, args.out.display());
+        }
+        round += 1;
+    }
+    if !quiet {
+        eprintln!("{made} tasks in {} ({} apps)", args.out.display(), apps.len());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 pub(crate) fn flywheel(args: FlywheelArgs, quiet: bool) -> Result<ExitCode> {
     match args.command {
         Some(FlywheelCommand::Filter(a)) => filter(a, quiet),
         Some(FlywheelCommand::Report(a)) => report(a),
+        Some(FlywheelCommand::Tasks(a)) => generate_tasks(*a, quiet),
         None => default_flywheel(args, quiet),
     }
 }

@@ -20,7 +20,7 @@ use crate::registry;
 
 pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
     match cli.command {
-        Command::Run(args) => run::run(args, cli.quiet),
+        Command::Run(args) => run::run(*args, cli.quiet),
         Command::Synth(args) => synth::synth(args, cli.quiet),
         Command::Flywheel(args) => flywheel::flywheel(args, cli.quiet),
         Command::Report(args) => report(args),
@@ -70,7 +70,7 @@ pub(crate) fn parse_seeds(s: &str) -> Result<Vec<u64>> {
     Ok(seeds)
 }
 
-fn parse_platforms(s: Option<&str>) -> Result<Option<Vec<Platform>>> {
+pub(crate) fn parse_platforms(s: Option<&str>) -> Result<Option<Vec<Platform>>> {
     let Some(s) = s else { return Ok(None) };
     let list: Vec<Platform> = s.split(',').map(|p| p.trim().parse::<Platform>().map_err(anyhow::Error::msg)).collect::<Result<_>>()?;
     Ok(Some(list))

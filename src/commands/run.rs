@@ -1,12 +1,13 @@
 //! `precritic run`: the main job.
 
+use std::path::Path;
 use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use harness::rundir::{Invocation, Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
 use harness::runner::{execute, RunPlan};
-use harness::{AllRejectedPolicy, CriticErrorPolicy, LoopConfig, SeedScheme, UnparseableVerdictPolicy};
+use harness::{AllRejectedPolicy, CriticErrorPolicy, LoopConfig, SeedScheme, TaskInfo, UnparseableVerdictPolicy};
 
 use super::{parse_seeds, select_tasks};
 use crate::cli::{AllRejected, OnCriticError, OnUnparseable, RunArgs};
@@ -65,7 +66,10 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
     if built.servers == Some(0) {
         bail!("`--env {}` needs its servers: give --osworld-url URL / --osworld-urls-file FILE (repeat the URL for a pool)", env_spec.name);
     }
-    let tasks = select_tasks(environment.tasks(), &args.tasks, args.platform.as_deref())?;
+    let tasks = match &args.tasks_file {
+        Some(file) => instruction_tasks(file, &environment.tasks(), &env_spec.name, args.platform.as_deref())?,
+        None => select_tasks(environment.tasks(), &args.tasks, args.platform.as_deref())?,
+    };
     let seeds = parse_seeds(&args.seeds)?;
     let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
     let agents = registry::agents(&args.agent, &backends)?;
@@ -172,4 +176,56 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The instruction-only tasks of a `--tasks-file`: each line names an app of the environment and
+/// an instruction; the budget is that app's largest task budget.
+fn instruction_tasks(file: &Path, known: &[TaskInfo], env: &str, platform: Option<&str>) -> Result<Vec<TaskInfo>> {
+    if !matches!(env, "sim" | "androidworld") {
+        bail!("--tasks-file: instruction-only tasks run on the simulator and AndroidWorld, not on `{env}` (its tasks need their own checkers)");
+    }
+    let text = std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
+    let platforms = super::parse_platforms(platform)?;
+    let mut out: Vec<TaskInfo> = Vec::new();
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let at = |field: &str| format!("{}, line {}, field `{field}`", file.display(), i + 1);
+        let v: serde_json::Value = serde_json::from_str(line).with_context(|| format!("{}, line {}: not JSON", file.display(), i + 1))?;
+        let text_of = |field: &str| -> Result<String> {
+            v.get(field)
+                .and_then(serde_json::Value::as_str)
+                .map(str::to_string)
+                .filter(|s| !s.trim().is_empty())
+                .with_context(|| format!("{}: missing, or not a string", at(field)))
+        };
+        let (id, app, instruction) = (text_of("id")?, text_of("app")?, text_of("instruction")?);
+        let of_app: Vec<&TaskInfo> = known.iter().filter(|t| t.app.eq_ignore_ascii_case(&app)).collect();
+        let Some(first) = of_app.first() else {
+            let mut apps: Vec<&str> = known.iter().map(|t| t.app.as_str()).collect();
+            apps.dedup();
+            bail!("{}: {env} has no app {app:?} (apps: {})", at("app"), apps.join(", "));
+        };
+        if let Some(p) = v.get("platform").and_then(serde_json::Value::as_str) {
+            if p != first.platform.as_str() {
+                bail!("{}: {app} is a {} app, not {p}", at("platform"), first.platform);
+            }
+        }
+        if out.iter().any(|t| t.id == id) || known.iter().any(|t| t.id == id) {
+            bail!("{}: the id {id:?} is used twice", at("id"));
+        }
+        if platforms.as_ref().is_some_and(|ps| !ps.contains(&first.platform)) {
+            continue;
+        }
+        out.push(TaskInfo {
+            id,
+            platform: first.platform,
+            app: first.app.clone(),
+            title: instruction.clone(),
+            max_steps: of_app.iter().filter_map(|t| t.max_steps).max(),
+            instruction: Some(instruction),
+        });
+    }
+    if out.is_empty() {
+        bail!("--tasks-file {}: no task (with --platform {:?})", file.display(), platform.unwrap_or("any"));
+    }
+    Ok(out)
 }

@@ -22,4 +22,5 @@
 //!   samples lives in the binary, which may wire both).
 
 pub mod flywheel;
+pub mod sft;
 pub mod synth;

@@ -358,6 +358,7 @@ impl RowContext {
             app: row.source().unwrap_or_default(),
             title: row.instruction.clone(),
             max_steps: None,
+            instruction: None,
         };
         let history = history_entries(row, root, &observation).unwrap_or_default();
         let proposal = match row.action() {

@@ -165,6 +165,7 @@ impl AndroidWorldProvider {
                     app: name.clone(),
                     title: m.map(|m| m.template.clone()).unwrap_or_else(|| name.clone()),
                     max_steps: m.and_then(|m| m.max_steps),
+                    instruction: None,
                 });
             }
         }
@@ -183,7 +184,8 @@ pub fn write_run_extras(
     let rows: Vec<_> = report
         .cells
         .iter()
-        .filter(|c| c.status != harness::report::CellState::Incomplete)
+        // Instruction-only tasks have no score to average.
+        .filter(|c| !matches!(c.status, harness::report::CellState::Incomplete | harness::report::CellState::Unscored))
         .map(|c| (c.task.clone(), c.agent.clone(), c.critic.clone(), c.score))
         .collect();
     let summaries = summarize(&rows);
@@ -295,9 +297,18 @@ impl AndroidWorldEnv {
 #[async_trait]
 impl Environment for AndroidWorldEnv {
     async fn reset(&mut self, task: &TaskInfo, _seed: u64) -> Result<Observation, ComponentError> {
-        self.task = Some(split_id(&task.id)?);
         self.said_status = false;
         let client = self.client();
+        // An instruction-only task (`run --tasks-file`): the device goes home and the agent gets
+        // the instruction; no AndroidWorld task is initialised, so nothing scores it.
+        if let Some(instruction) = &task.instruction {
+            self.task = None;
+            let r = client.post_json("/reset", &[("go_home", "true".into())], &Body::Empty, CALL).await;
+            self.lease.watch(r)?;
+            self.goal = instruction.clone();
+            return self.observe(instruction.clone()).await;
+        }
+        self.task = Some(split_id(&task.id)?);
         let q = self.task_query()?;
         let r = client.post_json("/reset", &[("go_home", "true".into())], &Body::Empty, CALL).await;
         self.lease.watch(r)?;

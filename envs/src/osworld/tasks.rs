@@ -139,7 +139,7 @@ pub fn parse_task(path: &Path, domain: &str, id: &str, raw: Value) -> Result<OsW
 /// The harness's view of a task.
 pub fn task_info(t: &OsWorldTask) -> TaskInfo {
     let title: String = t.instruction.chars().take(120).collect();
-    TaskInfo { id: t.key.clone(), platform: Platform::Desktop, app: t.domain.clone(), title, max_steps: Some(DEFAULT_MAX_STEPS) }
+    TaskInfo { id: t.key.clone(), platform: Platform::Desktop, app: t.domain.clone(), title, max_steps: Some(DEFAULT_MAX_STEPS), instruction: None }
 }
 
 /// Tasks by key.

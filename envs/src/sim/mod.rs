@@ -50,6 +50,7 @@ pub fn tasks() -> Vec<TaskInfo> {
             app: t.app.name().to_string(),
             title: t.title.to_string(),
             max_steps: Some(t.budget),
+            instruction: None,
         })
         .collect()
 }
@@ -78,6 +79,9 @@ struct Live {
     world: World,
     params: Params,
     instruction: String,
+    /// An instruction-only task: the world is the app's usual starting state (that of its first
+    /// task template), and nothing knows the right action or the score.
+    instruction_only: bool,
 }
 
 /// One simulated device running one task.
@@ -119,10 +123,18 @@ impl SimEnvironment {
 #[async_trait]
 impl Environment for SimEnvironment {
     async fn reset(&mut self, task: &TaskInfo, seed: u64) -> Result<Observation, ComponentError> {
-        let template =
-            tasks::find(&task.id).ok_or_else(|| ComponentError::fatal(format!("the simulator has no task {:?} (see `precritic tasks`)", task.id)))?;
+        let template = match &task.instruction {
+            None => tasks::find(&task.id).ok_or_else(|| ComponentError::fatal(format!("the simulator has no task {:?} (see `precritic tasks`)", task.id)))?,
+            Some(_) => tasks::all().iter().find(|t| t.app.name() == task.app).ok_or_else(|| {
+                let mut apps: Vec<&str> = tasks::all().iter().map(|t| t.app.name()).collect();
+                apps.dedup();
+                ComponentError::fatal(format!("the simulator has no app {:?} (apps: {})", task.app, apps.join(", ")))
+            })?,
+        };
         let (world, instruction, params) = tasks::start(template, seed);
-        let live = Live { template, world, params, instruction };
+        let instruction_only = task.instruction.is_some();
+        let instruction = task.instruction.clone().unwrap_or(instruction);
+        let live = Live { template, world, params, instruction, instruction_only };
         let obs = Self::observe(&live)?;
         self.live = Some(live);
         Ok(obs)
@@ -137,16 +149,19 @@ impl Environment for SimEnvironment {
 
     async fn evaluate(&mut self) -> Result<f64, ComponentError> {
         let live = self.live()?;
+        if live.instruction_only {
+            return Err(ComponentError::fatal("an instruction-only task has no checker to evaluate it"));
+        }
         Ok(tasks::score(live.template, &live.world, &live.params))
     }
 
     fn expert_hint(&self) -> Option<ExpertHint> {
-        let live = self.live.as_ref()?;
+        let live = self.live.as_ref().filter(|l| !l.instruction_only)?;
         Some(tasks::expert(live.template, &live.world, &live.params).hint())
     }
 
     fn label(&self, action: &Action) -> Option<StepLabel> {
-        let live = self.live.as_ref()?;
+        let live = self.live.as_ref().filter(|l| !l.instruction_only)?;
         let mv = tasks::expert(live.template, &live.world, &live.params);
         Some(expert::label(&live.world, &mv, action))
     }

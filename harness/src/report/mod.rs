@@ -54,8 +54,11 @@ pub struct RunSummary {
     pub invocations: usize,
     /// Cells in the journal.
     pub cells: usize,
-    /// Cells with a finished try.
+    /// Cells with a finished (scored) try.
     pub finished: usize,
+    /// Cells whose finished try was on an instruction-only task (no score).
+    #[serde(default)]
+    pub unscored: usize,
     /// Cells whose reported try errored.
     pub errored: usize,
     /// Cells started but never ended (a run still going, or cut off and not resumed).
@@ -156,6 +159,10 @@ pub struct GroupReport {
     pub errored: u64,
     /// Incomplete cells.
     pub incomplete: u64,
+    /// Episodes of instruction-only tasks (no score: not in `episodes` or the success rate; their
+    /// steps count in the critic statistics).
+    #[serde(default)]
+    pub unscored: u64,
     /// Successful episodes.
     pub successes: u64,
     /// Successes / episodes.
@@ -238,6 +245,9 @@ pub enum CellState {
     Errored,
     /// Started but never ended (a run still going, or cut off and not resumed).
     Incomplete,
+    /// The episode ran on an instruction-only task, which nothing evaluates: neither a success
+    /// nor a failure, and left out of success rates.
+    Unscored,
 }
 
 impl CellState {
@@ -247,6 +257,7 @@ impl CellState {
             CellState::Finished => "finished",
             CellState::Errored => "errored",
             CellState::Incomplete => "incomplete",
+            CellState::Unscored => "unscored",
         }
     }
 }
@@ -416,6 +427,9 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     for (cell, t) in &chosen {
         let Some(agg) = tries.get(&(cell.clone(), *t)) else { continue };
         let (status, score, steps, stop_reason, error, instruction) = match &agg.end {
+            Some(e) if e.status == CellStatus::Finished && e.score.is_none() => {
+                (CellState::Unscored, None, e.steps, e.stop_reason, None, e.instruction.clone())
+            }
             Some(e) => (CellState::from(e.status), e.score, e.steps, e.stop_reason, e.error.clone(), e.instruction.clone()),
             None => (CellState::Incomplete, None, 0, None, None, String::new()),
         };
@@ -476,6 +490,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
             episodes,
             errored: mine.iter().filter(|c| c.status == CellState::Errored).count() as u64,
             incomplete: mine.iter().filter(|c| c.status == CellState::Incomplete).count() as u64,
+            unscored: mine.iter().filter(|c| c.status == CellState::Unscored).count() as u64,
             successes,
             success_rate: ratio(successes as f64, episodes as f64),
             ci95: wilson(successes, episodes, Z95),
@@ -503,7 +518,9 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         let mut confusion = Confusion::default();
         let mut by_error: BTreeMap<ErrorType, Caught> = BTreeMap::new();
         let mut any_label = false;
-        for c in &finished {
+        // Step statistics cover every episode that ran to its end, scored or not.
+        let ran: Vec<&&CellReport> = mine.iter().filter(|c| matches!(c.status, CellState::Finished | CellState::Unscored)).collect();
+        for c in &ran {
             let key = CellKey { task: c.task.clone(), seed: c.seed, agent: agent.clone(), critic: critic.clone() };
             let Some(agg) = tries.get(&(key, c.try_no)) else { continue };
             g.steps += c.steps as u64;
@@ -602,6 +619,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         invocations: manifest.invocations.len(),
         cells: cells.len(),
         finished: cells.iter().filter(|c| c.status == CellState::Finished).count(),
+        unscored: cells.iter().filter(|c| c.status == CellState::Unscored).count(),
         errored: cells.iter().filter(|c| c.status == CellState::Errored).count(),
         incomplete: cells.iter().filter(|c| c.status == CellState::Incomplete).count(),
         tries: tries.len(),

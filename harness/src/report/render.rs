@@ -66,16 +66,22 @@ pub fn summary_table(report: &Report) -> String {
                 Some(o) => format!("{:.2} / {:.2} / {:.2}", o.precision, o.recall, o.f1),
                 None => "n/a".into(),
             };
-            let errs = if g.errored + g.incomplete > 0 { format!(" (+{} errored, {} incomplete)", g.errored, g.incomplete) } else { String::new() };
+            let mut errs = if g.errored + g.incomplete > 0 { format!(" (+{} errored, {} incomplete)", g.errored, g.incomplete) } else { String::new() };
+            if g.unscored > 0 {
+                errs.push_str(&format!(" (+{} unscored)", g.unscored));
+            }
+            // No scored episode: no success rate (unscored episodes are not failures).
+            let scored = g.episodes > 0;
+            let or_dash = |x: f64| if scored { pct(x) } else { "–".into() };
             let _ = writeln!(
                 s,
                 "| {} | {}{} | {} | [{}, {}] | {} | {} | {} | {} | {:.2} | {} | {} | {} | {} | {} | {:.1} |",
                 critic_label(g),
                 g.episodes,
                 errs,
-                pct(g.success_rate),
-                pct(g.ci95.lo),
-                pct(g.ci95.hi),
+                or_dash(g.success_rate),
+                or_dash(g.ci95.lo),
+                or_dash(g.ci95.hi),
                 diff,
                 dci,
                 p,
@@ -106,9 +112,10 @@ pub fn render_markdown(report: &Report) -> String {
     );
     let _ = writeln!(
         s,
-        "Cells: {} ({} finished, {} errored, {} incomplete) · tries: {}{}\n",
+        "Cells: {} ({} finished, {}{} errored, {} incomplete) · tries: {}{}\n",
         r.cells,
         r.finished,
+        if r.unscored > 0 { format!("{} unscored (instruction-only tasks: no success or failure), ", r.unscored) } else { String::new() },
         r.errored,
         r.incomplete,
         r.tries,

@@ -257,6 +257,7 @@ fn episode_json(n: usize, ep: &RecordedEpisode, shots: &mut Shots<'_>) -> Result
         "score": ep.score,
         "stop_reason": ep.stop_reason,
         "success": ep.score.is_some_and(|s| s >= SUCCESS_THRESHOLD),
+        "unscored": ep.score.is_none(),
         "steps": steps,
         "final": final_shot,
     }))
@@ -299,7 +300,7 @@ pub fn write(dir: &RunDir, manifest: &Manifest, report: &Report, opts: &ViewerOp
                     _ => None,
                 }
             });
-            let n = (c.status == crate::report::CellState::Finished)
+            let n = matches!(c.status, crate::report::CellState::Finished | crate::report::CellState::Unscored)
                 .then(|| number_of.get(&(c.task.clone(), c.seed, c.agent.clone(), c.critic.clone())).copied())
                 .flatten();
             json!({
@@ -329,10 +330,11 @@ pub fn write(dir: &RunDir, manifest: &Manifest, report: &Report, opts: &ViewerOp
         String::new()
     };
     let meta = format!(
-        "{} · {} cells ({} finished, {} errored, {} incomplete) · precritic {} ({})",
+        "{} · {} cells ({} finished, {} unscored, {} errored, {} incomplete) · precritic {} ({})",
         escape(&report.run.environment),
         report.run.cells,
         report.run.finished,
+        report.run.unscored,
         report.run.errored,
         report.run.incomplete,
         escape(&report.run.precritic_version),

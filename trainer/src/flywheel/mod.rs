@@ -15,6 +15,7 @@
 pub mod export;
 pub mod policy;
 pub mod report;
+pub mod tasks;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -67,6 +67,7 @@ function overview() {
   let sel = 0;
   let shown = [];
   function outcome(c) {
+    if (c.status === "unscored") return `<span class="unscored">unscored</span>`;
     if (c.status !== "finished") return `<span class="warn">${esc(c.status)}</span>`;
     return c.success ? `<span class="ok">success</span>` : `<span class="bad">failure</span>`;
   }
@@ -76,7 +77,7 @@ function overview() {
       (!q || c.task.toLowerCase().includes(q) || (c.instruction || "").toLowerCase().includes(q)) &&
       (!cr || c.critic === cr) &&
       (!oc || (oc === "success" && c.status === "finished" && c.success) || (oc === "failure" && c.status === "finished" && !c.success) ||
-        (oc === "errored" && c.status !== "finished") || (oc === "helped" && c.flip === "helped") || (oc === "hurt" && c.flip === "hurt")) &&
+        (oc === "unscored" && c.status === "unscored") || (oc === "errored" && (c.status === "errored" || c.status === "incomplete")) || (oc === "helped" && c.flip === "helped") || (oc === "hurt" && c.flip === "hurt")) &&
       (!vd || (vd === "rejected" && c.rejected > 0) || (vd === "none" && c.rejected === 0)));
     sel = Math.min(sel, Math.max(0, shown.length - 1));
     $("#count").textContent = `${shown.length} of ${data.cells.length}`;
@@ -117,7 +118,7 @@ function renderEpisode() {
   const st = cell.steps[episodeState.step];
   document.title = `precritic · ${cell.task} · ${cell.critic}`;
   $("#title").textContent = `${cell.task} · seed ${cell.seed}`;
-  const out = cell.success ? '<span class="ok">success</span>' : '<span class="bad">failure</span>';
+  const out = cell.unscored ? '<span class="unscored">unscored</span>' : cell.success ? '<span class="ok">success</span>' : '<span class="bad">failure</span>';
   $("#meta").innerHTML = `agent <code>${esc(cell.agent)}</code> · critic <code>${esc(cell.critic)}</code> · ${out} (score ${cell.score == null ? "?" : cell.score.toFixed(2)}) · ${esc(cell.stop_reason || "")} · try ${cell.try}`;
   $("#instruction").innerHTML = `<b>Instruction:</b> ${esc(cell.instruction)}`;
   $("#steps").innerHTML = cell.steps.map((s, i) => `<button data-i="${i}" class="${i === episodeState.step ? "cur" : ""} ${s.attempts.some((a) => a.decision === "rejected") ? "rej" : ""}" title="step ${s.step}">${s.step}</button>`).join("") +
