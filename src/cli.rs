@@ -29,6 +29,8 @@ pub(crate) enum Command {
     /// The data flywheel: judge agent runs' steps with critics and filter them into the agent's
     /// SFT data and preference pairs; with no subcommand, the offline default on the simulator.
     Flywheel(FlywheelArgs),
+    /// The CP-GRPO reward: a server the EasyR1 and verl plug-ins call, and scoring of a file.
+    Reward(RewardArgs),
     /// Re-render the report of a run directory from its files alone.
     Report(ReportArgs),
     /// List the tasks an environment offers.
@@ -750,4 +752,52 @@ pub(crate) struct FlywheelReportArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RewardArgs {
+    #[command(subcommand)]
+    pub command: RewardCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub(crate) enum RewardCommand {
+    /// Serve the reward over HTTP: `POST /score` with {"items": [{"response", "label"}]}, health at
+    /// `GET /`. Loopback unless --bind says otherwise.
+    Serve(Box<RewardServeArgs>),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RewardServeArgs {
+    /// Port (report --serve uses 8765).
+    #[arg(long, default_value_t = 8766)]
+    pub port: u16,
+    /// Address to bind (0.0.0.0 for Ray workers on other nodes).
+    #[arg(long, default_value = "127.0.0.1")]
+    pub bind: std::net::IpAddr,
+    /// More host names to answer to (a rebinding guard checks the Host header).
+    #[arg(long = "allow-host")]
+    pub allow_hosts: Vec<String>,
+    /// α, the weight of accuracy.
+    #[arg(long, default_value_t = 0.9)]
+    pub alpha: f64,
+    /// β, the weight of format.
+    #[arg(long, default_value_t = 0.05)]
+    pub beta: f64,
+    /// γ, the weight of consistency.
+    #[arg(long, default_value_t = 0.05)]
+    pub gamma: f64,
+    /// The model that decides rationales whose lexicon counts tie, by its Yes/No log-probabilities
+    /// (the paper used Qwen3-8B: e.g. `qwen2.5-vl:http://gpu:8000/v1(model=Qwen/Qwen3-8B)`, any
+    /// OpenAI-compatible endpoint with logprobs). Without one, ties earn no consistency reward.
+    #[arg(long, value_name = "SPEC")]
+    pub judge: Option<String>,
+    /// Most items in one request (more: 413).
+    #[arg(long, default_value_t = 4096)]
+    pub max_batch: usize,
+    /// Requests scored at once; more wait.
+    #[arg(long, default_value_t = 64)]
+    pub concurrency: usize,
+    #[command(flatten)]
+    pub models: ModelArgs,
 }

@@ -5,6 +5,7 @@ mod env;
 mod flywheel;
 mod inspect;
 mod perf;
+mod reward;
 mod run;
 mod synth;
 
@@ -23,6 +24,7 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Run(args) => run::run(*args, cli.quiet),
         Command::Synth(args) => synth::synth(args, cli.quiet),
         Command::Flywheel(args) => flywheel::flywheel(args, cli.quiet),
+        Command::Reward(args) => reward::reward(args, cli.quiet),
         Command::Report(args) => report(args),
         Command::Tasks(args) => tasks(args),
         Command::Components => components(),

@@ -22,5 +22,6 @@
 //!   samples lives in the binary, which may wire both).
 
 pub mod flywheel;
+pub mod reward;
 pub mod sft;
 pub mod synth;
