@@ -765,6 +765,29 @@ pub(crate) enum RewardCommand {
     /// Serve the reward over HTTP: `POST /score` with {"items": [{"response", "label"}]}, health at
     /// `GET /`. Loopback unless --bind says otherwise.
     Serve(Box<RewardServeArgs>),
+    /// Load-test a reward server (one started in this process unless --url names one): requests
+    /// of --batch answers with bounded concurrency; throughput and latency percentiles, against
+    /// scoring the same batches directly in this process.
+    Bench(RewardBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RewardBenchArgs {
+    /// A running server (default: one started here on a free loopback port).
+    #[arg(long)]
+    pub url: Option<String>,
+    /// Requests to send.
+    #[arg(long, default_value_t = 10_000)]
+    pub requests: usize,
+    /// Answers per request.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Requests in flight at once.
+    #[arg(long, default_value_t = 16)]
+    pub concurrency: usize,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

@@ -174,3 +174,20 @@ print(json.dumps({"batch": batch, "single": single}))
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("does not answer") && err.contains("127.0.0.1:9"), "{err}");
 }
+
+#[test]
+fn the_load_benchmark_runs_against_its_own_server_and_a_named_one() {
+    let sb = Sandbox::new();
+    let out = sb.run(&["reward", "bench", "--requests", "40", "--batch", "8", "--concurrency", "4", "--json"]).expect_code(0);
+    let v: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!((v["errors"].as_u64(), v["requests"].as_u64()), (Some(0), Some(40)));
+    assert!(v["latency_ms"]["p99"].as_f64().unwrap() >= v["latency_ms"]["p50"].as_f64().unwrap());
+    let s = serve(&sb, &[]);
+    let out = sb.run(&["reward", "bench", "--url", &format!("http://{}", s.addr), "--requests", "10", "--batch", "4", "--json"]).expect_code(0);
+    let v: Value = serde_json::from_str(&out.stdout).unwrap();
+    assert_eq!(v["errors"], 0);
+    drop(s);
+    // A server that is gone: every request fails, and the exit code says so.
+    let failed = sb.run(&["reward", "bench", "--url", "http://127.0.0.1:9", "--requests", "3", "--batch", "2", "--json"]);
+    assert_eq!(failed.code, 1);
+}

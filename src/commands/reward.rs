@@ -199,8 +199,151 @@ fn serve(args: RewardServeArgs, quiet: bool) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Varied answers for the benchmark: rationales of every polarity (ties included), both verdicts,
+/// broken formats, empty and long texts; labels alternate.
+fn bench_items(n: usize) -> Vec<(String, bool)> {
+    let rationales = [
+        "The tap opens the correct app, which is relevant and necessary for the task.",
+        "The click lands on the wrong element; it is irrelevant and an error.",
+        "It taps the icon.",
+        "The action is valid but the screen already shows the result, so repeating it is redundant.",
+        "",
+    ];
+    let endings = [" Yes", " No", " yes.", ""];
+    (0..n)
+        .map(|i| {
+            let r = rationales[i % rationales.len()].repeat(1 + (i / 7) % 3);
+            let e = endings[(i / 5) % endings.len()];
+            let text = if e.is_empty() { r } else { format!("{r}\n{}{e}", harness::record::VERIFICATION_QUESTION) };
+            (text, i % 2 == 0)
+        })
+        .collect()
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+fn bench(args: crate::cli::RewardBenchArgs) -> Result<ExitCode> {
+    if args.requests == 0 || args.batch == 0 || args.concurrency == 0 {
+        bail!("--requests, --batch and --concurrency must be at least 1");
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let items = bench_items(args.batch * 7);
+    let batches: Vec<Value> = (0..7)
+        .map(|b| json!({"items": items[b * args.batch..(b + 1) * args.batch].iter().map(|(r, l)| json!({"response": r, "label": l})).collect::<Vec<_>>()}))
+        .collect();
+    // Baseline: the same batches scored directly, in this process.
+    let started = std::time::Instant::now();
+    let mut direct = 0usize;
+    while started.elapsed().as_secs_f64() < 1.0 || direct < 7 {
+        let chunk = &items[(direct % 7) * args.batch..(direct % 7 + 1) * args.batch];
+        let refs: Vec<&str> = chunk.iter().map(|(r, _)| r.as_str()).collect();
+        let labels: Vec<bool> = chunk.iter().map(|(_, l)| *l).collect();
+        std::hint::black_box(score(&refs, &labels, Weights::default(), None));
+        direct += 1;
+    }
+    let direct_answers_per_s = (direct * args.batch) as f64 / started.elapsed().as_secs_f64();
+
+    let url = match &args.url {
+        Some(u) => u.trim_end_matches('/').to_string(),
+        None => {
+            let (tx, rx) = std::sync::mpsc::channel();
+            let state = Served { weights: Weights::default(), judge: None, max_batch: args.batch.max(4096) };
+            let policy = ServePolicy { max_body_bytes: 256 * 1024 * 1024, max_concurrency: 64, ..ServePolicy::default() };
+            runtime.spawn(async move {
+                let _ = harness::http::serve(
+                    router(state),
+                    &policy,
+                    SocketAddr::from(([127, 0, 0, 1], 0)),
+                    move |a| {
+                        let _ = tx.send(a);
+                    },
+                    std::future::pending(),
+                )
+                .await;
+            });
+            let addr = rx.recv_timeout(std::time::Duration::from_secs(10)).map_err(|_| anyhow!("the in-process server did not start"))?;
+            format!("http://{addr}")
+        }
+    };
+    let client = reqwest::Client::builder().pool_max_idle_per_host(args.concurrency).build()?;
+    let bodies: Arc<Vec<String>> = Arc::new(batches.iter().map(Value::to_string).collect());
+    let (latencies, errors, wall) = runtime.block_on(async {
+        let permits = Arc::new(tokio::sync::Semaphore::new(args.concurrency));
+        let mut set = tokio::task::JoinSet::new();
+        let started = std::time::Instant::now();
+        for i in 0..args.requests {
+            let Ok(permit) = permits.clone().acquire_owned().await else { break };
+            let (client, url, bodies) = (client.clone(), url.clone(), bodies.clone());
+            set.spawn(async move {
+                let _permit = permit;
+                let t = std::time::Instant::now();
+                let ok =
+                    match client.post(format!("{url}/score")).header("content-type", "application/json").body(bodies[i % bodies.len()].clone()).send().await {
+                        Ok(r) => r.status().is_success() && r.bytes().await.is_ok(),
+                        Err(_) => false,
+                    };
+                (t.elapsed().as_secs_f64() * 1000.0, ok)
+            });
+        }
+        let mut latencies = Vec::with_capacity(args.requests);
+        let mut errors = 0usize;
+        while let Some(done) = set.join_next().await {
+            match done {
+                Ok((ms, true)) => latencies.push(ms),
+                _ => errors += 1,
+            }
+        }
+        (latencies, errors, started.elapsed().as_secs_f64())
+    });
+    let mut sorted = latencies.clone();
+    sorted.sort_by(f64::total_cmp);
+    let served = sorted.len();
+    let report = json!({
+        "url": url,
+        "requests": args.requests,
+        "batch": args.batch,
+        "concurrency": args.concurrency,
+        "errors": errors,
+        "seconds": wall,
+        "requests_per_s": served as f64 / wall,
+        "answers_per_s": (served * args.batch) as f64 / wall,
+        "latency_ms": {"p50": percentile(&sorted, 0.5), "p90": percentile(&sorted, 0.9), "p99": percentile(&sorted, 0.99), "max": sorted.last().copied().unwrap_or(0.0)},
+        "direct_answers_per_s": direct_answers_per_s,
+        "http_over_direct": ((served * args.batch) as f64 / wall) / direct_answers_per_s,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        println!(
+            "{} requests x {} answers at concurrency {} on {}: {:.1} s, {:.0} requests/s, {:.0} answers/s; latency p50 {:.1} ms, p99 {:.1} ms; {} errors",
+            args.requests,
+            args.batch,
+            args.concurrency,
+            url,
+            wall,
+            report["requests_per_s"].as_f64().unwrap_or(0.0),
+            report["answers_per_s"].as_f64().unwrap_or(0.0),
+            report["latency_ms"]["p50"].as_f64().unwrap_or(0.0),
+            report["latency_ms"]["p99"].as_f64().unwrap_or(0.0),
+            errors
+        );
+        println!(
+            "scoring the same batches directly in this process: {direct_answers_per_s:.0} answers/s (HTTP reaches {:.2}x of it)",
+            report["http_over_direct"].as_f64().unwrap_or(0.0)
+        );
+    }
+    Ok(if errors == 0 { ExitCode::SUCCESS } else { ExitCode::from(1) })
+}
+
 pub(crate) fn reward(args: RewardArgs, quiet: bool) -> Result<ExitCode> {
     match args.command {
         RewardCommand::Serve(a) => serve(*a, quiet),
+        RewardCommand::Bench(a) => bench(a),
     }
 }
