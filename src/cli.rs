@@ -31,6 +31,8 @@ pub(crate) enum Command {
     Flywheel(FlywheelArgs),
     /// The CP-GRPO reward: a server the EasyR1 and verl plug-ins call, and scoring of a file.
     Reward(RewardArgs),
+    /// Training: exports of a synthesized corpus for the engines that train 7B critics.
+    Train(TrainArgs),
     /// Re-render the report of a run directory from its files alone.
     Report(ReportArgs),
     /// List the tasks an environment offers.
@@ -823,4 +825,47 @@ pub(crate) struct RewardServeArgs {
     pub concurrency: usize,
     #[command(flatten)]
     pub models: ModelArgs,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainArgs {
+    #[command(subcommand)]
+    pub command: TrainCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub(crate) enum TrainCommand {
+    /// Write what an engine needs from a `precritic synth` corpus: datasets, a launch script or
+    /// config with the paper's recipe, the reward plug-ins, a README.
+    Export(TrainExportArgs),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainExportArgs {
+    /// The engine.
+    #[arg(long, value_enum)]
+    pub engine: EngineArg,
+    /// A `precritic synth` output directory.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The export directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Engines `train export` writes for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum EngineArg {
+    /// EasyR1 (CP-GRPO).
+    #[value(name = "easyr1")]
+    EasyR1,
+    /// LLaMA-Factory (SFT).
+    #[value(name = "llamafactory")]
+    LlamaFactory,
+    /// ms-swift (SFT).
+    #[value(name = "ms-swift")]
+    MsSwift,
 }

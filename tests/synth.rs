@@ -491,3 +491,65 @@ fn android_control_amex_and_mind2web_fixtures_synthesize_with_their_test_splits_
     sb.run(&again).expect_code(0);
     assert_same(&outputs(&sb.path("c")), &outputs(&sb.path("d")), "two runs of the embedded-image sources");
 }
+
+#[test]
+fn train_export_writes_each_engines_files_from_the_corpus_with_the_papers_recipe() {
+    let sb = Sandbox::new();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures/gui_odyssey");
+    sb.run(&["-q", "synth", "--from", &format!("gui-odyssey:{}", fixture.display()), "--validation-fraction", "0", "--out", "c"]).expect_code(0);
+    let corpus = rows(&sb.path("c"));
+    for engine in ["easyr1", "llamafactory", "ms-swift"] {
+        sb.run(&["-q", "train", "export", "--engine", engine, "--data", "c", "--out", engine]).expect_code(0);
+        for plugin in ["easyr1_reward.py", "verl_reward.py"] {
+            let shipped = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/plugins").join(plugin)).unwrap();
+            assert_eq!(std::fs::read(sb.path(engine).join(plugin)).unwrap(), shipped, "{engine}: {plugin}");
+        }
+        let manifest = read_json(&sb.path(engine).join("export.json"));
+        assert_eq!(manifest["recipe"]["kl_coef"], 3e-5);
+        assert_eq!(manifest["recipe"]["group_size"], 16);
+        assert!(std::fs::read_to_string(sb.path(engine).join("README.md")).unwrap().contains(engine));
+    }
+    // EasyR1: one row per train sample, the SFT prompt with its image marker, the label as JSON.
+    let easy = lines(&sb.path("easyr1/easyr1_train.jsonl"));
+    assert_eq!(easy.len(), corpus.len());
+    let sft: std::collections::BTreeSet<String> =
+        lines(&sb.path("c/llamafactory_train.jsonl")).iter().map(|l| l["conversations"][0]["value"].as_str().unwrap().to_string()).collect();
+    for (e, row) in easy.iter().zip(&corpus) {
+        assert!(sft.contains(e["problem"].as_str().unwrap()), "the problem is the SFT files' prompt");
+        let answer: Value = serde_json::from_str(e["answer"].as_str().unwrap()).unwrap();
+        assert_eq!(answer["label"], if row["pred_label"] == true { "Yes" } else { "No" });
+        assert_eq!(answer["id"], row["dedup_key"]);
+        assert!(sb.path("c").join(e["images"][0].as_str().unwrap()).is_file());
+    }
+    let script = std::fs::read_to_string(sb.path("easyr1/run_easyr1.sh")).unwrap();
+    for want in [
+        "worker.rollout.n=16",
+        "data.rollout_batch_size=512",
+        "algorithm.kl_coef=3e-5",
+        "trainer.total_epochs=3",
+        "data.max_pixels=2007040",
+        "easyr1_reward.py:compute_score",
+    ] {
+        assert!(script.contains(want), "{want} missing from\n{script}");
+    }
+    let template = std::fs::read_to_string(sb.path("easyr1/chat_template.jinja")).unwrap();
+    assert!(template.contains("<|im_start|>system\nYou are a helpful assistant.<|im_end|>"));
+    // LLaMA-Factory: the corpus's own dataset_info, the critic's image bounds, one epoch.
+    let yaml = std::fs::read_to_string(sb.path("llamafactory/llamafactory_sft.yaml")).unwrap();
+    let info = read_json(&sb.path("c/dataset_info.json"));
+    for want in ["image_min_pixels: 3136", "image_max_pixels: 2007040", "num_train_epochs: 1.0", "template: qwen2_vl", "dataset: precritic_critic_train"] {
+        assert!(yaml.contains(want), "{want} missing from\n{yaml}");
+    }
+    assert!(info.get("precritic_critic_train").is_some());
+    let swift = std::fs::read_to_string(sb.path("ms-swift/run_swift.sh")).unwrap();
+    assert!(swift.contains("MAX_PIXELS=2007040") && swift.contains("swift_train.jsonl"), "{swift}");
+    // The same inputs give the same files.
+    let before = std::fs::read(sb.path("easyr1/easyr1_train.jsonl")).unwrap();
+    sb.run(&["-q", "train", "export", "--engine", "easyr1", "--data", "c", "--out", "easyr1"]).expect_code(0);
+    assert_eq!(std::fs::read(sb.path("easyr1/easyr1_train.jsonl")).unwrap(), before);
+    // Not a corpus: a clear error naming the directory.
+    std::fs::create_dir_all(sb.path("empty")).unwrap();
+    let err = sb.run(&["-q", "train", "export", "--engine", "easyr1", "--data", "empty", "--out", "x"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("empty") && err.stderr.contains("precritic synth"), "{}", err.stderr);
+}

@@ -21,6 +21,7 @@
 //! - Run an environment: synthesis reads recorded trajectories only (simulator validation of its
 //!   samples lives in the binary, which may wire both).
 
+pub mod export;
 pub mod flywheel;
 pub mod reward;
 pub mod sft;
