@@ -862,6 +862,9 @@ pub(crate) enum EngineArg {
     /// EasyR1 (CP-GRPO).
     #[value(name = "easyr1")]
     EasyR1,
+    /// verl (CP-GRPO).
+    #[value(name = "verl")]
+    Verl,
     /// LLaMA-Factory (SFT).
     #[value(name = "llamafactory")]
     LlamaFactory,

@@ -498,7 +498,7 @@ fn train_export_writes_each_engines_files_from_the_corpus_with_the_papers_recipe
     let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures/gui_odyssey");
     sb.run(&["-q", "synth", "--from", &format!("gui-odyssey:{}", fixture.display()), "--validation-fraction", "0", "--out", "c"]).expect_code(0);
     let corpus = rows(&sb.path("c"));
-    for engine in ["easyr1", "llamafactory", "ms-swift"] {
+    for engine in ["easyr1", "verl", "llamafactory", "ms-swift"] {
         sb.run(&["-q", "train", "export", "--engine", engine, "--data", "c", "--out", engine]).expect_code(0);
         for plugin in ["easyr1_reward.py", "verl_reward.py"] {
             let shipped = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/plugins").join(plugin)).unwrap();
@@ -532,6 +532,18 @@ fn train_export_writes_each_engines_files_from_the_corpus_with_the_papers_recipe
     ] {
         assert!(script.contains(want), "{want} missing from\n{script}");
     }
+    let verl = std::fs::read_to_string(sb.path("verl/run_verl.sh")).unwrap();
+    for want in [
+        "algorithm.adv_estimator=grpo",
+        "actor_rollout_ref.rollout.n=16",
+        "data.train_batch_size=512",
+        "kl_loss_coef=3e-5",
+        "trainer.total_epochs=3",
+        "custom_reward_function.name=compute_score",
+    ] {
+        assert!(verl.contains(want), "{want} missing from\n{verl}");
+    }
+    assert!(std::fs::metadata(sb.path("verl/verl_train.parquet")).unwrap().len() > 1000);
     let template = std::fs::read_to_string(sb.path("easyr1/chat_template.jinja")).unwrap();
     assert!(template.contains("<|im_start|>system\nYou are a helpful assistant.<|im_end|>"));
     // LLaMA-Factory: the corpus's own dataset_info, the critic's image bounds, one epoch.

@@ -45,6 +45,7 @@ fn train(args: crate::cli::TrainArgs) -> Result<ExitCode> {
     let TrainCommand::Export(a) = args.command;
     let engine = match a.engine {
         EngineArg::EasyR1 => Engine::EasyR1,
+        EngineArg::Verl => Engine::Verl,
         EngineArg::LlamaFactory => Engine::LlamaFactory,
         EngineArg::MsSwift => Engine::MsSwift,
     };

@@ -10,11 +10,19 @@
 //!   builds a single user message, so the critic's system prompt comes from `chat_template.jinja`
 //!   (precritic's Qwen2-VL-style template whose default system message is the critic's), passed
 //!   as `data.override_chat_template`.
+//! - **verl** (CP-GRPO): `verl_{train,val}.parquet` rows as verl's examples write them:
+//!   `data_source`, `prompt` (a chat list: the critic's system message, then the user message
+//!   `<image>` + the unified prompt), `images` (the `datasets` Image struct `{bytes, path}`, the
+//!   screenshot's bytes embedded), `ability`, `reward_model {style: "rule", ground_truth}` (the
+//!   label JSON) and `extra_info`; and `run_verl.sh` with the paper's recipe.
 //! - **LLaMA-Factory** (SFT): a config over the synthesized corpus's own `dataset_info.json` and
 //!   ShareGPT files (one writer: synthesis writes them), Qwen2.5-VL-7B-Instruct, 1 epoch, and the
 //!   critic's image bounds (3136 / 2007040 pixels), not the engine's defaults.
 //! - **ms-swift** (SFT): a launch script over the corpus's `swift_*.jsonl`, the same bounds
 //!   (`MIN_PIXELS` / `MAX_PIXELS`).
+//!
+//! verl's rows are checked to read back (pyarrow read them too, once by hand); the engines' own
+//! loaders have not been run on them here.
 //!
 //! Every export holds both reward plug-ins, `export.json` (precritic's version, the corpus and
 //! its counts, the recipe) and a README with the commands; the same inputs give the same files.
@@ -43,6 +51,8 @@ pub const MAX_PIXELS: u64 = 2_007_040;
 pub enum Engine {
     /// EasyR1, CP-GRPO.
     EasyR1,
+    /// verl, CP-GRPO.
+    Verl,
     /// LLaMA-Factory, SFT.
     LlamaFactory,
     /// ms-swift, SFT.
@@ -54,6 +64,7 @@ impl Engine {
     pub fn name(self) -> &'static str {
         match self {
             Engine::EasyR1 => "easyr1",
+            Engine::Verl => "verl",
             Engine::LlamaFactory => "llamafactory",
             Engine::MsSwift => "ms-swift",
         }
@@ -180,6 +191,75 @@ pub fn chat_template(system: &str) -> String {
     )
 }
 
+/// verl's Parquet rows for `rows` (screenshots read from `data` and embedded).
+fn verl_parquet(rows: &[&Sample], data: &Path) -> Result<Vec<u8>, SynthError> {
+    use arrow_array::builder::{BinaryBuilder, Int64Builder, ListBuilder, StringBuilder, StructBuilder};
+    use arrow_array::{ArrayRef, RecordBatch};
+    use arrow_schema::{DataType, Field, Fields, Schema};
+    use std::sync::Arc;
+
+    let utf8 = |n: &str| Field::new(n, DataType::Utf8, true);
+    let message = Fields::from(vec![utf8("role"), utf8("content")]);
+    let image = Fields::from(vec![Field::new("bytes", DataType::Binary, true), utf8("path")]);
+    let reward = Fields::from(vec![utf8("style"), utf8("ground_truth")]);
+    let extra = Fields::from(vec![utf8("split"), Field::new("index", DataType::Int64, true), utf8("id"), utf8("episode_id"), utf8("transform")]);
+    let mut data_source = StringBuilder::new();
+    let mut prompt = ListBuilder::new(StructBuilder::from_fields(message.clone(), rows.len() * 2));
+    let mut images = ListBuilder::new(StructBuilder::from_fields(image.clone(), rows.len()));
+    let mut ability = StringBuilder::new();
+    let mut reward_model = StructBuilder::from_fields(reward.clone(), rows.len());
+    let mut extra_info = StructBuilder::from_fields(extra.clone(), rows.len());
+    fn field<T: arrow_array::builder::ArrayBuilder>(b: &mut StructBuilder, i: usize) -> Result<&mut T, SynthError> {
+        b.field_builder::<T>(i).ok_or_else(|| SynthError::Usage("internal: a Parquet column builder of the wrong type".into()))
+    }
+    for (index, s) in rows.iter().enumerate() {
+        data_source.append_value("precritic/critic");
+        let p = prompt.values();
+        for (role, content) in [("system", s.system.clone()), ("user", format!("<image>{}", s.user))] {
+            field::<StringBuilder>(p, 0)?.append_value(role);
+            field::<StringBuilder>(p, 1)?.append_value(content);
+            p.append(true);
+        }
+        prompt.append(true);
+        let path = data.join(&s.image);
+        let bytes = std::fs::read(&path).map_err(|e| SynthError::io(&path, e))?;
+        let im = images.values();
+        field::<BinaryBuilder>(im, 0)?.append_value(&bytes);
+        field::<StringBuilder>(im, 1)?.append_value(&s.image);
+        im.append(true);
+        images.append(true);
+        ability.append_value("gui_critic");
+        let answer =
+            json!({"label": if s.label { "Yes" } else { "No" }, "id": s.id, "episode_id": s.episode, "transform": s.transform, "error_type": s.error_type});
+        field::<StringBuilder>(&mut reward_model, 0)?.append_value("rule");
+        field::<StringBuilder>(&mut reward_model, 1)?.append_value(answer.to_string());
+        reward_model.append(true);
+        field::<StringBuilder>(&mut extra_info, 0)?.append_value(&s.split);
+        field::<Int64Builder>(&mut extra_info, 1)?.append_value(index as i64);
+        field::<StringBuilder>(&mut extra_info, 2)?.append_value(&s.id);
+        field::<StringBuilder>(&mut extra_info, 3)?.append_value(&s.episode);
+        field::<StringBuilder>(&mut extra_info, 4)?.append_value(&s.transform);
+        extra_info.append(true);
+    }
+    let columns: Vec<(&str, ArrayRef)> = vec![
+        ("data_source", Arc::new(data_source.finish())),
+        ("prompt", Arc::new(prompt.finish())),
+        ("images", Arc::new(images.finish())),
+        ("ability", Arc::new(ability.finish())),
+        ("reward_model", Arc::new(reward_model.finish())),
+        ("extra_info", Arc::new(extra_info.finish())),
+    ];
+    let schema = Arc::new(Schema::new(columns.iter().map(|(n, a)| Field::new(*n, a.data_type().clone(), true)).collect::<Vec<_>>()));
+    let batch = RecordBatch::try_new(schema.clone(), columns.into_iter().map(|(_, a)| a).collect())
+        .map_err(|e| SynthError::Usage(format!("building the verl rows: {e}")))?;
+    let mut buf = Vec::new();
+    let props = parquet::file::properties::WriterProperties::builder().set_compression(parquet::basic::Compression::SNAPPY).build();
+    let mut w = parquet::arrow::ArrowWriter::try_new(&mut buf, schema, Some(props)).map_err(|e| SynthError::Usage(format!("writing Parquet: {e}")))?;
+    w.write(&batch).map_err(|e| SynthError::Usage(format!("writing Parquet: {e}")))?;
+    w.close().map_err(|e| SynthError::Usage(format!("writing Parquet: {e}")))?;
+    Ok(buf)
+}
+
 /// Write `engine`'s export of the corpus in `data` to `out`.
 pub fn export(engine: Engine, data: &Path, out: &Path) -> Result<ExportSummary, SynthError> {
     let samples = read_corpus(data)?;
@@ -225,6 +305,30 @@ pub fn export(engine: Engine, data: &Path, out: &Path) -> Result<ExportSummary, 
             write(out, "run_easyr1.sh", &script, &mut files)?;
             "precritic reward serve --bind 0.0.0.0 &\nEASYR1=~/EasyR1 SFT_CHECKPOINT=saves/os-oracle-sft bash run_easyr1.sh\n```\n\n\
              GPU memory (EasyR1's own estimate): 7B GRPO full fine-tuning with AMP needs 8 x 40 GB (4 x 40 GB in BF16); LoRA 2 x 32 GB."
+                .to_string()
+        }
+        Engine::Verl => {
+            for (split, file) in [("train", "verl_train.parquet"), ("validation", "verl_val.parquet")] {
+                let rows: Vec<&Sample> = samples.iter().filter(|s| s.split == split).collect();
+                let bytes = verl_parquet(&rows, data)?;
+                harness::rundir::write_file_atomic(&out.join(file), &bytes, false)?;
+                files.push(file.to_string());
+            }
+            let script = format!(
+                "#!/usr/bin/env bash\n# precritic {} export for verl (CP-GRPO, the paper's recipe). Fill in SFT_CHECKPOINT and the GPU counts.\n\
+                 # Start the reward first: precritic reward serve --bind 0.0.0.0 [--judge SPEC]; PRECRITIC_REWARD_URL tells the plug-in where.\n\
+                 set -euo pipefail\nHERE=\"$(cd \"$(dirname \"$0\")\" && pwd)\"\n: \"${{SFT_CHECKPOINT:?the SFT model (LLaMA-Factory or ms-swift export)}}\"\n\
+                 export PRECRITIC_REWARD_URL=\"${{PRECRITIC_REWARD_URL:-http://127.0.0.1:8766}}\"\n\
+                 python3 -m verl.trainer.main_ppo algorithm.adv_estimator=grpo \\\n  data.train_files=\"$HERE/verl_train.parquet\" data.val_files=\"$HERE/verl_val.parquet\" data.image_key=images \\\n  data.train_batch_size={} actor_rollout_ref.rollout.n={} \\\n  actor_rollout_ref.actor.use_kl_loss=True actor_rollout_ref.actor.kl_loss_coef={:e} actor_rollout_ref.actor.kl_loss_type=low_var_kl \\\n  algorithm.use_kl_in_reward=False trainer.total_epochs={} actor_rollout_ref.model.path=\"$SFT_CHECKPOINT\" \\\n  custom_reward_function.path=\"$HERE/verl_reward.py\" custom_reward_function.name=compute_score \"$@\"\n",
+                env!("CARGO_PKG_VERSION"),
+                recipe.rollout_batch_size,
+                recipe.group_size,
+                recipe.kl_coef,
+                recipe.grpo_epochs,
+            );
+            write(out, "run_verl.sh", &script, &mut files)?;
+            "precritic reward serve --bind 0.0.0.0 &\nSFT_CHECKPOINT=saves/os-oracle-sft bash run_verl.sh trainer.n_gpus_per_node=8\n```\n\n\
+             GPU memory: verl's Qwen2.5-VL-7B GRPO example runs on one node of 8 x 80 GB (tensor parallel 2 for the rollout); the images are embedded in the Parquet files."
                 .to_string()
         }
         Engine::LlamaFactory => {
@@ -304,6 +408,41 @@ pub fn export(engine: Engine, data: &Path, out: &Path) -> Result<ExportSummary, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn verl_rows_read_back_with_their_chat_prompt_embedded_image_and_ground_truth() {
+        use parquet::file::reader::{FileReader, SerializedFileReader};
+        use parquet::record::Field;
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        std::fs::create_dir_all(dir.path().join("images")).unwrap_or_else(|e| panic!("{e}"));
+        std::fs::write(dir.path().join("images/a.png"), b"\x89PNG fake").unwrap_or_else(|e| panic!("{e}"));
+        let s = Sample {
+            split: "train".into(),
+            system: "SYS".into(),
+            user: "judge this".into(),
+            image: "images/a.png".into(),
+            label: false,
+            id: "k1".into(),
+            episode: "e1".into(),
+            transform: "iel_wrong_element".into(),
+            error_type: Some("IEL".into()),
+        };
+        let bytes = verl_parquet(&[&s, &s], dir.path()).unwrap_or_else(|e| panic!("{e}"));
+        let file = dir.path().join("verl.parquet");
+        std::fs::write(&file, bytes).unwrap_or_else(|e| panic!("{e}"));
+        let reader = SerializedFileReader::new(std::fs::File::open(&file).unwrap_or_else(|e| panic!("{e}"))).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(reader.metadata().file_metadata().num_rows(), 2);
+        let row = reader.get_row_iter(None).unwrap_or_else(|e| panic!("{e}")).next().unwrap_or_else(|| panic!("no row")).unwrap_or_else(|e| panic!("{e}"));
+        let text = format!("{row}");
+        for want in ["precritic/critic", "role: \"system\"", "content: \"SYS\"", "<image>judge this", "images/a.png", "\"label\":\"No\"", "gui_critic"] {
+            assert!(text.contains(want), "{want} not in {text}");
+        }
+        let images = row.get_column_iter().find(|(n, _)| n.as_str() == "images").map(|(_, f)| f.clone());
+        let Some(Field::ListInternal(list)) = images else { panic!("images: {images:?}") };
+        let Field::Group(image) = &list.elements()[0] else { panic!("an image struct") };
+        let embedded = image.get_column_iter().find(|(n, _)| n.as_str() == "bytes").map(|(_, f)| f.clone());
+        assert!(matches!(embedded, Some(Field::Bytes(b)) if b.data() == b"\x89PNG fake"), "the screenshot's bytes are embedded");
+    }
 
     #[test]
     fn the_chat_template_defaults_to_the_critic_system_prompt() {
