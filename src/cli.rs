@@ -814,7 +814,8 @@ pub(crate) struct RewardServeArgs {
     pub gamma: f64,
     /// The model that decides rationales whose lexicon counts tie, by its Yes/No log-probabilities
     /// (the paper used Qwen3-8B: e.g. `qwen2.5-vl:http://gpu:8000/v1(model=Qwen/Qwen3-8B)`, any
-    /// OpenAI-compatible endpoint with logprobs). Without one, ties earn no consistency reward.
+    /// OpenAI-compatible endpoint with logprobs), or `qwen3-local:DIR` (a Qwen3 checkpoint run in
+    /// candle on this machine). Without one, ties earn no consistency reward.
     #[arg(long, value_name = "SPEC")]
     pub judge: Option<String>,
     /// Most items in one request (more: 413).

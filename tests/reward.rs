@@ -191,3 +191,20 @@ fn the_load_benchmark_runs_against_its_own_server_and_a_named_one() {
     let failed = sb.run(&["reward", "bench", "--url", "http://127.0.0.1:9", "--requests", "3", "--batch", "2", "--json"]);
     assert_eq!(failed.code, 1);
 }
+
+#[test]
+fn a_local_qwen3_judge_decides_ties_as_transformers_does() {
+    // critics/tests/data/qwen3_tiny: a tiny random Qwen3 whose answer for this rationale's judge
+    // prompt HF transformers recorded in reference.json (case 0: Yes).
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("critics/tests/data/qwen3_tiny");
+    let reference: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("reference.json")).unwrap()).unwrap();
+    assert!(reference["cases"][0]["prompt"].as_str().unwrap().contains("\n\nIt taps the icon.\n\n"));
+    let want = reference["cases"][0]["yes"].as_bool().unwrap();
+    let sb = Sandbox::new();
+    let s = serve(&sb, &["--judge", &format!("qwen3-local:{}", dir.display())]);
+    let (status, v) = post(&s.addr, &json!({"items": [{"response": format!("It taps the icon.\n{LINE} Yes"), "label": true}]}));
+    assert_eq!(status, 200, "{v}");
+    let r = &v["rewards"][0];
+    assert_eq!((r["polarity_source"].as_str(), r["polarity"].as_bool()), (Some("model"), Some(want)));
+    assert_eq!(r["consistency"].as_f64(), Some(if want { 1.0 } else { 0.0 }));
+}

@@ -25,6 +25,22 @@ use trainer::reward::{judge_prompt, score, PolarityJudge, Weights};
 use crate::cli::{RewardArgs, RewardCommand, RewardServeArgs};
 use crate::registry;
 
+/// Decides tied rationales with a local Qwen3 checkpoint in candle (`qwen3-local:DIR`).
+struct LocalJudge {
+    spec: String,
+    judge: critics::local::qwen3::Qwen3Judge,
+}
+
+impl PolarityJudge for LocalJudge {
+    fn name(&self) -> String {
+        self.spec.clone()
+    }
+
+    fn judge(&self, rationales: &[&str]) -> Vec<Result<bool, String>> {
+        rationales.iter().map(|r| self.judge.says_yes(&judge_prompt(r)).map_err(|e| e.to_string())).collect()
+    }
+}
+
 /// Decides tied rationales by a model's next-token log-probabilities for Yes vs No.
 struct ModelJudge {
     spec: String,
@@ -167,6 +183,11 @@ fn serve(args: RewardServeArgs, quiet: bool) -> Result<ExitCode> {
     }
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let judge: Option<Arc<dyn PolarityJudge>> = match &args.judge {
+        Some(spec) if spec.starts_with("qwen3-local:") => {
+            let dir = std::path::Path::new(&spec["qwen3-local:".len()..]);
+            let judge = critics::local::qwen3::Qwen3Judge::load_cpu(dir).map_err(|e| anyhow!("--judge {spec}: {e}"))?;
+            Some(Arc::new(LocalJudge { spec: spec.clone(), judge }))
+        }
         Some(spec) => {
             let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
             Some(Arc::new(ModelJudge::new(spec, &backends, runtime.handle().clone())?))

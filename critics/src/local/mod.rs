@@ -9,6 +9,7 @@
 pub mod config;
 pub mod model;
 pub mod preprocess;
+pub mod qwen3;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
