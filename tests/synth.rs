@@ -9,7 +9,9 @@ mod support;
 mod util;
 
 use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 
 use serde_json::{json, Value};
 use support::http_server::{Response, Server};
@@ -564,4 +566,59 @@ fn train_export_writes_each_engines_files_from_the_corpus_with_the_papers_recipe
     let err = sb.run(&["-q", "train", "export", "--engine", "easyr1", "--data", "empty", "--out", "x"]);
     assert_ne!(err.code, 0);
     assert!(err.stderr.contains("empty") && err.stderr.contains("precritic synth"), "{}", err.stderr);
+}
+
+#[test]
+fn verls_own_reading_of_the_export_and_its_reward_calls_replay_from_the_goldens() {
+    // scripts/golden_verl.py ran verl's RLHFDataset and reward loader once on this export.
+    let golden = read_json(&Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/golden/verl_parity.json"));
+    let sb = Sandbox::new();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures/gui_odyssey");
+    sb.run(&["-q", "synth", "--from", &format!("gui-odyssey:{}", fixture.display()), "--validation-fraction", "0", "--out", "c"]).expect_code(0);
+    sb.run(&["-q", "train", "export", "--engine", "easyr1", "--data", "c", "--out", "e"]).expect_code(0);
+    let easy = lines(&sb.path("e/easyr1_train.jsonl"));
+    let sft = lines(&sb.path("c/llamafactory_train.jsonl"));
+    let rows = golden["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), easy.len(), "verl read every row");
+    for (row, e) in rows.iter().zip(&easy) {
+        let m = row["messages"].as_array().unwrap();
+        assert_eq!((m[0]["role"].as_str(), m[1]["role"].as_str()), (Some("system"), Some("user")));
+        assert_eq!(m[0]["parts"][0]["text"], sft[0]["system"], "the critic's system message");
+        let parts = m[1]["parts"].as_array().unwrap();
+        assert_eq!(parts.len(), 2, "one image, then the prompt");
+        assert_eq!(parts[0]["type"], "image");
+        let problem = e["problem"].as_str().unwrap();
+        assert_eq!(Some(format!("<image>{}", parts[1]["text"].as_str().unwrap()).as_str()), Some(problem), "the unified prompt, unchanged");
+        let (w, h) = image::image_dimensions(sb.path("c").join(e["images"][0].as_str().unwrap())).unwrap();
+        assert_eq!(parts[0]["size"], json!([w, h]));
+        assert_eq!(row["ground_truth"], e["answer"], "the label reaches verl's reward_model.ground_truth");
+    }
+    // The rewards verl's loader got from the plug-in are the ones the server gives now.
+    let mut served = Command::new(util::binary()).args(["-q", "reward", "serve", "--port", "0"]).stdout(Stdio::piped()).spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(served.stdout.take().unwrap()).read_line(&mut line).unwrap();
+    let addr = line.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
+    for r in golden["rewards"].as_array().unwrap() {
+        let truth: Value = serde_json::from_str(r["ground_truth"].as_str().unwrap()).unwrap();
+        let body = json!({"items": [{"response": r["response"], "label": truth["label"]}]}).to_string();
+        let mut s = std::net::TcpStream::connect(&addr).unwrap();
+        write!(
+            s,
+            "POST /score HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        )
+        .unwrap();
+        let mut out = String::new();
+        s.read_to_string(&mut out).unwrap();
+        let json_start = out.find('{').unwrap();
+        let now: Value = serde_json::from_str(&out[json_start..=out.rfind('}').unwrap()]).unwrap();
+        let now = &now["rewards"][0];
+        let then = &r["reward"];
+        assert_eq!(now["overall"], then["score"], "{}", r["response"]);
+        for k in ["accuracy", "format", "consistency"] {
+            assert_eq!(now[k], then[k], "{k} of {}", r["response"]);
+        }
+    }
+    let _ = served.kill();
+    let _ = served.wait();
 }
