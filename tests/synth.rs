@@ -594,31 +594,60 @@ fn verls_own_reading_of_the_export_and_its_reward_calls_replay_from_the_goldens(
         assert_eq!(row["ground_truth"], e["answer"], "the label reaches verl's reward_model.ground_truth");
     }
     // The rewards verl's loader got from the plug-in are the ones the server gives now.
+    for r in golden["rewards"].as_array().unwrap() {
+        let now = score_now(r);
+        assert_eq!(now["overall"], r["reward"]["score"], "{}", r["response"]);
+        for k in ["accuracy", "format", "consistency"] {
+            assert_eq!(now[k], r["reward"][k], "{k} of {}", r["response"]);
+        }
+    }
+}
+
+/// What a fresh `reward serve` answers for a golden reward call's response and ground truth.
+fn score_now(call: &Value) -> Value {
     let mut served = Command::new(util::binary()).args(["-q", "reward", "serve", "--port", "0"]).stdout(Stdio::piped()).spawn().unwrap();
     let mut line = String::new();
     BufReader::new(served.stdout.take().unwrap()).read_line(&mut line).unwrap();
     let addr = line.split("http://").nth(1).unwrap().split_whitespace().next().unwrap().to_string();
-    for r in golden["rewards"].as_array().unwrap() {
-        let truth: Value = serde_json::from_str(r["ground_truth"].as_str().unwrap()).unwrap();
-        let body = json!({"items": [{"response": r["response"], "label": truth["label"]}]}).to_string();
-        let mut s = std::net::TcpStream::connect(&addr).unwrap();
-        write!(
-            s,
-            "POST /score HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
-            body.len()
-        )
+    let truth: Value = serde_json::from_str(call["ground_truth"].as_str().unwrap()).unwrap();
+    let body = json!({"items": [{"response": call["response"], "label": truth["label"]}]}).to_string();
+    let mut s = std::net::TcpStream::connect(&addr).unwrap();
+    write!(s, "POST /score HTTP/1.1\r\nHost: {addr}\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len())
         .unwrap();
-        let mut out = String::new();
-        s.read_to_string(&mut out).unwrap();
-        let json_start = out.find('{').unwrap();
-        let now: Value = serde_json::from_str(&out[json_start..=out.rfind('}').unwrap()]).unwrap();
-        let now = &now["rewards"][0];
-        let then = &r["reward"];
-        assert_eq!(now["overall"], then["score"], "{}", r["response"]);
-        for k in ["accuracy", "format", "consistency"] {
-            assert_eq!(now[k], then[k], "{k} of {}", r["response"]);
-        }
-    }
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
     let _ = served.kill();
     let _ = served.wait();
+    let json_start = out.find('{').unwrap();
+    let v: Value = serde_json::from_str(&out[json_start..=out.rfind('}').unwrap()]).unwrap();
+    v["rewards"][0].clone()
+}
+
+#[test]
+fn easyr1s_own_reading_of_the_export_and_its_reward_calls_replay_from_the_goldens() {
+    // scripts/golden_easyr1.py ran EasyR1's tokenizer/processor loaders (with the exported chat
+    // template), its RLHFDataset and its reward manager once on this export.
+    let golden = read_json(&Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/golden/easyr1_parity.json"));
+    let sb = Sandbox::new();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("trainer/tests/fixtures/gui_odyssey");
+    sb.run(&["-q", "synth", "--from", &format!("gui-odyssey:{}", fixture.display()), "--validation-fraction", "0", "--out", "c"]).expect_code(0);
+    sb.run(&["-q", "train", "export", "--engine", "easyr1", "--data", "c", "--out", "e"]).expect_code(0);
+    let easy = lines(&sb.path("e/easyr1_train.jsonl"));
+    let system = lines(&sb.path("c/llamafactory_train.jsonl"))[0]["system"].as_str().unwrap().to_string();
+    let rows = golden["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), easy.len());
+    for (row, e) in rows.iter().zip(&easy) {
+        // EasyR1's prompt after our chat template is the prompt the critics send (the local
+        // critic's Qwen2.5-VL rendering of the same system and user text).
+        let user = e["problem"].as_str().unwrap().strip_prefix("<image>").unwrap();
+        assert_eq!(row["prompt"].as_str().unwrap(), critics::local::render_chat(&system, user, true));
+        assert_eq!(row["images"], 1);
+        assert_eq!(row["ground_truth"], e["answer"]);
+    }
+    for r in golden["rewards"].as_array().unwrap() {
+        let now = score_now(r);
+        for k in ["overall", "accuracy", "format", "consistency"] {
+            assert_eq!(now[k], r["reward"][k], "{k} of {}", r["response"]);
+        }
+    }
 }

@@ -8,8 +8,8 @@
 //!   (`{"label": "Yes"|"No", "id", "episode_id", "transform", "error_type"}`), which the plug-in
 //!   reads. EasyR1
 //!   builds a single user message, so the critic's system prompt comes from `chat_template.jinja`
-//!   (precritic's Qwen2-VL-style template whose default system message is the critic's), passed
-//!   as `data.override_chat_template`.
+//!   (precritic's Qwen2-VL-style template whose default system message is the critic's), whose
+//!   path EasyR1's `data.override_chat_template` takes (it opens the file).
 //! - **verl** (CP-GRPO): `verl_{train,val}.parquet` rows as verl's examples write them:
 //!   `data_source`, `prompt` (a chat list: the critic's system message, then the user message
 //!   `<image>` + the unified prompt), `images` (the `datasets` Image struct `{bytes, path}`, the
@@ -292,7 +292,7 @@ pub fn export(engine: Engine, data: &Path, out: &Path) -> Result<ExportSummary, 
                  # Start the reward first: precritic reward serve --bind 0.0.0.0 [--judge SPEC]; PRECRITIC_REWARD_URL tells the plug-in where.\n\
                  set -euo pipefail\nHERE=\"$(cd \"$(dirname \"$0\")\" && pwd)\"\n: \"${{EASYR1:?a checkout of hiyouga/EasyR1}}\" \"${{SFT_CHECKPOINT:?the SFT model (LLaMA-Factory or ms-swift export)}}\"\n\
                  export PRECRITIC_REWARD_URL=\"${{PRECRITIC_REWARD_URL:-http://127.0.0.1:8766}}\"\n\
-                 cd \"$EASYR1\" && python3 -m verl.trainer.main config=examples/config.yaml \\\n  data.train_files=\"$HERE/easyr1_train.jsonl\" data.val_files=\"$HERE/easyr1_val.jsonl\" \\\n  data.prompt_key=problem data.answer_key=answer data.image_key=images data.image_dir={} \\\n  data.min_pixels={} data.max_pixels={} data.override_chat_template=\"$(cat \"$HERE/chat_template.jinja\")\" \\\n  data.rollout_batch_size={} worker.rollout.n={} \\\n  algorithm.kl_coef={:e} algorithm.use_kl_loss=true algorithm.kl_penalty=low_var_kl \\\n  trainer.total_epochs={} worker.actor.model.model_path=\"$SFT_CHECKPOINT\" \\\n  worker.reward.reward_function=\"$HERE/easyr1_reward.py:compute_score\" \"$@\"\n",
+                 cd \"$EASYR1\" && python3 -m verl.trainer.main config=examples/config.yaml \\\n  data.train_files=\"$HERE/easyr1_train.jsonl\" data.val_files=\"$HERE/easyr1_val.jsonl\" \\\n  data.prompt_key=problem data.answer_key=answer data.image_key=images data.image_dir={} \\\n  data.min_pixels={} data.max_pixels={} data.override_chat_template=\"$HERE/chat_template.jinja\" \\\n  data.rollout_batch_size={} worker.rollout.n={} \\\n  algorithm.kl_coef={:e} algorithm.use_kl_loss=true algorithm.kl_penalty=low_var_kl \\\n  trainer.total_epochs={} worker.actor.model.model_path=\"$SFT_CHECKPOINT\" \\\n  worker.reward.reward_function=\"$HERE/easyr1_reward.py:compute_score\" \"$@\"\n",
                 env!("CARGO_PKG_VERSION"),
                 data_abs.display(),
                 MIN_PIXELS,
