@@ -591,7 +591,7 @@ fn verls_own_reading_of_the_export_and_its_reward_calls_replay_from_the_goldens(
         assert_eq!(Some(format!("<image>{}", parts[1]["text"].as_str().unwrap()).as_str()), Some(problem), "the unified prompt, unchanged");
         let (w, h) = image::image_dimensions(sb.path("c").join(e["images"][0].as_str().unwrap())).unwrap();
         assert_eq!(parts[0]["size"], json!([w, h]));
-        assert_eq!(row["ground_truth"], e["answer"], "the label reaches verl's reward_model.ground_truth");
+        assert_eq!(without_id(&row["ground_truth"]), without_id(&e["answer"]), "the label reaches verl's reward_model.ground_truth");
     }
     // The rewards verl's loader got from the plug-in are the ones the server gives now.
     for r in golden["rewards"].as_array().unwrap() {
@@ -601,6 +601,15 @@ fn verls_own_reading_of_the_export_and_its_reward_calls_replay_from_the_goldens(
             assert_eq!(now[k], r["reward"][k], "{k} of {}", r["response"]);
         }
     }
+}
+
+/// A ground-truth JSON string without its sample `id`: the id hashes the screenshot's path, so it
+/// changes with where the dataset lies (the goldens were made in another checkout).
+fn without_id(v: &Value) -> Value {
+    let mut g: Value = serde_json::from_str(v.as_str().unwrap()).unwrap();
+    let id = g.as_object_mut().unwrap().remove("id").unwrap();
+    assert!(id.as_str().is_some_and(|s| s.len() == 16 && s.chars().all(|c| c.is_ascii_hexdigit())), "{id}");
+    g
 }
 
 /// What a fresh `reward serve` answers for a golden reward call's response and ground truth.
@@ -642,7 +651,7 @@ fn easyr1s_own_reading_of_the_export_and_its_reward_calls_replay_from_the_golden
         let user = e["problem"].as_str().unwrap().strip_prefix("<image>").unwrap();
         assert_eq!(row["prompt"].as_str().unwrap(), critics::local::render_chat(&system, user, true));
         assert_eq!(row["images"], 1);
-        assert_eq!(row["ground_truth"], e["answer"]);
+        assert_eq!(without_id(&row["ground_truth"]), without_id(&e["answer"]));
     }
     for r in golden["rewards"].as_array().unwrap() {
         let now = score_now(r);
