@@ -10,16 +10,23 @@
 //! - [`flywheel`]: **filtering** agent runs with a critic's verdicts (recorded online or replayed)
 //!   into the agent's SFT conversations and preference pairs, with a quality report against step
 //!   labels. The conversations come from the agents' own prompt builders, passed in by the binary.
+//! - [`reward`]: the **CP-GRPO reward** (accuracy, format, consistency; α = 0.9, β = 0.05,
+//!   γ = 0.05), the one implementation the reward server and (later) native training use.
+//! - [`export`]: **engine exports** of a synthesized corpus (EasyR1, verl, LLaMA-Factory, ms-swift)
+//!   with the paper's recipe and the reward plug-ins of `plugins/`.
+//! - [`sft`]: SFT samples as token ids and labels, exactly as LLaMA-Factory's `qwen2_vl` template
+//!   makes them.
 //!
 //! # What it will own
-//! - **Training**: SFT, then CP-GRPO (accuracy, format and consistency rewards, α = 0.9, β = 0.05,
-//!   γ = 0.05), natively for small runs and as exports (LLaMA-Factory, EasyR1, verl) for 7B runs.
+//! - **Native training** in candle: LoRA SFT and CP-GRPO for small runs.
 //!
 //! # What it must not do
 //! - Reimplement the verdict parser, the prompt builder or the local model: it reuses `critics`
 //!   (the one sideways edge of the crate graph, see docs/ARCHITECTURE.md).
 //! - Run an environment: synthesis reads recorded trajectories only (simulator validation of its
 //!   samples lives in the binary, which may wire both).
+//! - Serve HTTP or call models: the reward server, the tie judge's model calls and task
+//!   generation live in the binary, on the model client and `harness::http`.
 
 pub mod export;
 pub mod flywheel;

@@ -53,7 +53,7 @@ impl ImageStore {
     /// Store `bytes` (PNG or JPEG) of `image` for `source`; the path relative to the output
     /// directory.
     pub fn store(&mut self, source: &str, image: &ImageRef, bytes: &[u8]) -> Result<String, SynthError> {
-        let ext = if bytes.starts_with(b"\xff\xd8") { "jpg" } else { "png" };
+        let ext = super::trajectory::image_extension(bytes);
         let sha = harness::observation::hex_sha256(bytes);
         let rel = format!("images/{}/{}.{ext}", harness::spec::slug(source).to_lowercase(), &sha[..16]);
         if self.written.insert(rel.clone()) {

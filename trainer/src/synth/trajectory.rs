@@ -122,13 +122,22 @@ pub struct Extractor {
 impl Extractor {
     /// The file holding `bytes` (PNG or JPEG), written if it is not there yet.
     pub fn put(&self, bytes: &[u8]) -> Result<ImageRef, SynthError> {
-        let ext = if bytes.starts_with(b"\xff\xd8") { "jpg" } else { "png" };
+        let ext = image_extension(bytes);
         let sha = harness::observation::hex_sha256(bytes);
         let path = self.dir.join(&sha[..2]).join(format!("{}.{ext}", &sha[..32]));
         if !path.is_file() {
             harness::rundir::write_file_atomic(&path, bytes, false)?;
         }
         Ok(ImageRef::Extracted { path })
+    }
+}
+
+/// The file extension for encoded image `bytes`: `jpg` for JPEG, else `png`.
+pub fn image_extension(bytes: &[u8]) -> &'static str {
+    if bytes.starts_with(b"\xff\xd8") {
+        "jpg"
+    } else {
+        "png"
     }
 }
 

@@ -15,11 +15,11 @@
 
 use std::path::{Path, PathBuf};
 
-use harness::{Action, MobileAction, Platform, Point, Rect, Size, SystemButton, TerminateStatus, UiElement};
+use harness::{Action, MobileAction, Point, Rect, Size, SystemButton, TerminateStatus, UiElement};
 use serde_json::Value;
 
 use super::{bad, number, ReadTrajectory, Reader};
-use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep, Trajectory};
+use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep};
 use crate::synth::SynthError;
 
 /// CoAT's tap/swipe threshold, in screen fractions.
@@ -120,8 +120,7 @@ fn action(step: &Value, size: Size, path: &Path, record: &str) -> Result<Result<
 }
 
 fn read_episode(root: &Path, file: &Path) -> Result<ReadTrajectory, SynthError> {
-    let text = std::fs::read_to_string(file).map_err(|e| SynthError::io(file, e))?;
-    let steps: Value = serde_json::from_str(&text).map_err(|e| bad(file, "episode", "(document)", format!("not JSON: {e}")))?;
+    let steps = super::read_json_file(file, "episode")?;
     let steps = steps.as_array().ok_or_else(|| bad(file, "episode", "(document)", "expected a JSON array of steps"))?;
     if steps.is_empty() {
         return Err(bad(file, "episode", "(document)", "has no steps"));
@@ -158,20 +157,6 @@ fn read_episode(root: &Path, file: &Path) -> Result<ReadTrajectory, SynthError> 
             detected: None,
         });
     }
-    let completes = out.last().is_some_and(|s| s.action.terminate_status() == Some(TerminateStatus::Success));
-    Ok(ReadTrajectory {
-        trajectory: Trajectory {
-            provenance: Provenance { dataset: "aitz".into(), episode: stem.clone(), split: split_of(root, file), path: file.to_path_buf(), group: stem },
-            instruction: instruction.to_string(),
-            platform: Platform::Mobile,
-            prior_history: vec![],
-            steps: out,
-            final_image: None,
-            outcome: completes.then_some(true),
-            has_completion_signal: true,
-            demonstration: true,
-            replay: None,
-        },
-        truncated,
-    })
+    let provenance = Provenance { dataset: "aitz".into(), episode: stem.clone(), split: split_of(root, file), path: file.to_path_buf(), group: stem };
+    Ok(super::phone_demonstration(provenance, instruction, out, truncated))
 }

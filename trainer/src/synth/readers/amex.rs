@@ -16,11 +16,11 @@
 
 use std::path::{Path, PathBuf};
 
-use harness::{Action, MobileAction, Platform, Point, Rect, Size, SystemButton, TerminateStatus, UiElement};
+use harness::{Action, MobileAction, Point, Rect, Size, SystemButton, TerminateStatus, UiElement};
 use serde_json::Value;
 
 use super::{bad, number, ReadTrajectory, Reader};
-use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep, Trajectory};
+use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep};
 use crate::synth::SynthError;
 
 /// Open an AMEX folder (holding `instruction_anno/`, `element_anno/`, `screenshot/`).
@@ -97,8 +97,7 @@ fn elements(root: &Path, image_path: &str, scale: Scale) -> Result<Option<Vec<Ui
     if !file.is_file() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(&file).map_err(|e| SynthError::io(&file, e))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| bad(&file, "document", "(document)", format!("not JSON: {e}")))?;
+    let v = super::read_json_file(&file, "document")?;
     let mut out = Vec::new();
     for (list, role) in [("clickable_elements", "button"), ("scrollable_elements", "scroll_view")] {
         let Some(items) = v.get(list) else { continue };
@@ -117,13 +116,8 @@ fn elements(root: &Path, image_path: &str, scale: Scale) -> Result<Option<Vec<Ui
 }
 
 fn read_episode(file: &Path, root: &Path) -> Result<ReadTrajectory, SynthError> {
-    let text = std::fs::read_to_string(file).map_err(|e| SynthError::io(file, e))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| bad(file, "episode", "(document)", format!("not JSON: {e}")))?;
-    let episode = match v.get("episode_id") {
-        Some(Value::String(s)) => s.clone(),
-        Some(Value::Number(n)) => n.to_string(),
-        _ => file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-    };
+    let v = super::read_json_file(file, "episode")?;
+    let episode = super::id_text(v.get("episode_id")).unwrap_or_else(|| file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
     let instruction = v.get("instruction").and_then(Value::as_str).ok_or_else(|| bad(file, "episode", "instruction", "missing, or not a string"))?;
     let raw_steps = v.get("steps").and_then(Value::as_array).ok_or_else(|| bad(file, "episode", "steps", "missing, or not a list"))?;
     let mut steps = Vec::with_capacity(raw_steps.len());
@@ -159,20 +153,6 @@ fn read_episode(file: &Path, root: &Path) -> Result<ReadTrajectory, SynthError> 
             acceptable: None,
         });
     }
-    let completes = steps.last().is_some_and(|s| s.action.terminate_status() == Some(TerminateStatus::Success));
-    Ok(ReadTrajectory {
-        trajectory: Trajectory {
-            provenance: Provenance { dataset: "amex".into(), episode: episode.clone(), split: None, path: file.to_path_buf(), group: episode },
-            instruction: instruction.to_string(),
-            platform: Platform::Mobile,
-            prior_history: vec![],
-            steps,
-            final_image: None,
-            outcome: completes.then_some(true),
-            has_completion_signal: true,
-            demonstration: true,
-            replay: None,
-        },
-        truncated,
-    })
+    let provenance = Provenance { dataset: "amex".into(), episode: episode.clone(), split: None, path: file.to_path_buf(), group: episode };
+    Ok(super::phone_demonstration(provenance, instruction, steps, truncated))
 }

@@ -182,8 +182,7 @@ pub fn open(path: &Path, splits: Option<&Path>, extractor: Extractor) -> Result<
 
 /// `splits.json`: `{"train": [ids], "validation": [ids], "test": [ids]}`.
 fn read_splits(path: &Path) -> Result<HashMap<i64, String>, SynthError> {
-    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| bad(path, "document", "(document)", format!("not JSON: {e}")))?;
+    let v = super::read_json_file(path, "document")?;
     let obj = v.as_object().ok_or_else(|| bad(path, "document", "(document)", "expected an object of split name → episode ids"))?;
     let mut out = HashMap::new();
     for (split, ids) in obj {

@@ -17,11 +17,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use harness::{Action, MobileAction, Platform, Point, Size, SystemButton, TerminateStatus};
+use harness::{Action, MobileAction, Point, Size, SystemButton, TerminateStatus};
 use serde_json::Value;
 
 use super::{bad, number, ReadTrajectory, Reader};
-use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep, Trajectory};
+use crate::synth::trajectory::{image_file_size, ImageRef, Provenance, TrajStep};
 use crate::synth::SynthError;
 
 /// Open a GUI-Odyssey data folder (holding `annotations/`, `screenshots/`, `splits/`).
@@ -34,8 +34,7 @@ pub fn open(root: &Path, split_kind: Option<&str>) -> Result<Reader, SynthError>
     let split_file = root.join("splits").join(format!("{kind}_split.json"));
     let mut split_of: BTreeMap<String, String> = BTreeMap::new();
     if split_file.is_file() {
-        let text = std::fs::read_to_string(&split_file).map_err(|e| SynthError::io(&split_file, e))?;
-        let v: Value = serde_json::from_str(&text).map_err(|e| bad(&split_file, "document", "(document)", format!("not JSON: {e}")))?;
+        let v = super::read_json_file(&split_file, "document")?;
         for side in ["train", "test"] {
             for name in v.get(side).and_then(Value::as_array).into_iter().flatten().filter_map(Value::as_str) {
                 let file = Path::new(name).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -90,13 +89,8 @@ fn action(step: &Value, size: Size, path: &Path, record: &str) -> Result<Result<
 }
 
 fn read_episode(file: &Path, screenshots: &Path, split: Option<String>) -> Result<ReadTrajectory, SynthError> {
-    let text = std::fs::read_to_string(file).map_err(|e| SynthError::io(file, e))?;
-    let v: Value = serde_json::from_str(&text).map_err(|e| bad(file, "episode", "(document)", format!("not JSON: {e}")))?;
-    let episode = match v.get("episode_id") {
-        Some(Value::String(s)) => s.clone(),
-        Some(Value::Number(n)) => n.to_string(),
-        _ => return Err(bad(file, "episode", "episode_id", "missing")),
-    };
+    let v = super::read_json_file(file, "episode")?;
+    let episode = super::id_text(v.get("episode_id")).ok_or_else(|| bad(file, "episode", "episode_id", "missing"))?;
     let instruction =
         v.pointer("/task_info/instruction").and_then(Value::as_str).ok_or_else(|| bad(file, "episode", "task_info.instruction", "missing, or not a string"))?;
     let raw_steps = v.get("steps").and_then(Value::as_array).ok_or_else(|| bad(file, "episode", "steps", "missing, or not a list"))?;
@@ -125,20 +119,6 @@ fn read_episode(file: &Path, screenshots: &Path, split: Option<String>) -> Resul
             acceptable: None,
         });
     }
-    let completes = steps.last().is_some_and(|s| s.action.terminate_status() == Some(TerminateStatus::Success));
-    Ok(ReadTrajectory {
-        trajectory: Trajectory {
-            provenance: Provenance { dataset: "gui-odyssey".into(), episode: episode.clone(), split, path: file.to_path_buf(), group: episode },
-            instruction: instruction.to_string(),
-            platform: Platform::Mobile,
-            prior_history: vec![],
-            steps,
-            final_image: None,
-            outcome: completes.then_some(true),
-            has_completion_signal: true,
-            demonstration: true,
-            replay: None,
-        },
-        truncated,
-    })
+    let provenance = Provenance { dataset: "gui-odyssey".into(), episode: episode.clone(), split, path: file.to_path_buf(), group: episode };
+    Ok(super::phone_demonstration(provenance, instruction, steps, truncated))
 }

@@ -173,6 +173,47 @@ pub(crate) fn walk_sorted(dir: &Path, keep: &dyn Fn(&Path) -> bool) -> Result<Ve
     Ok(out)
 }
 
+/// The JSON document in `path` (`record` names it in errors: `episode`, `document`).
+pub(crate) fn read_json_file(path: &Path, record: &str) -> Result<serde_json::Value, SynthError> {
+    let text = std::fs::read_to_string(path).map_err(|e| SynthError::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| bad(path, record, "(document)", format!("not JSON: {e}")))
+}
+
+/// An id a dataset stores as a string or a number.
+pub(crate) fn id_text(v: Option<&serde_json::Value>) -> Option<String> {
+    match v? {
+        serde_json::Value::String(s) => Some(s.clone()),
+        serde_json::Value::Number(n) => Some(n.to_string()),
+        _ => None,
+    }
+}
+
+/// A phone dataset's recorded episode: a demonstration whose action space has a terminate, which
+/// succeeded when its last kept step terminates with success (nothing is known otherwise).
+pub(crate) fn phone_demonstration(
+    provenance: super::trajectory::Provenance,
+    instruction: &str,
+    steps: Vec<super::trajectory::TrajStep>,
+    truncated: Option<String>,
+) -> ReadTrajectory {
+    let completes = steps.last().is_some_and(|s| s.action.terminate_status() == Some(harness::TerminateStatus::Success));
+    ReadTrajectory {
+        trajectory: Trajectory {
+            provenance,
+            instruction: instruction.to_string(),
+            platform: harness::Platform::Mobile,
+            prior_history: vec![],
+            steps,
+            final_image: None,
+            outcome: completes.then_some(true),
+            has_completion_signal: true,
+            demonstration: true,
+            replay: None,
+        },
+        truncated,
+    }
+}
+
 /// A JSON number as `f64`, or an error naming the field.
 pub(crate) fn number(v: &serde_json::Value, path: &Path, record: &str, field: &str) -> Result<f64, SynthError> {
     v.as_f64().filter(|x| x.is_finite()).ok_or_else(|| bad(path, record, field, format!("expected a number, got {v}")))
