@@ -839,6 +839,224 @@ pub(crate) enum TrainCommand {
     /// Write what an engine needs from a `precritic synth` corpus: datasets, a launch script or
     /// config with the paper's recipe, the reward plug-ins, a README.
     Export(TrainExportArgs),
+    /// LoRA SFT of a local Qwen2.5-VL critic in candle. With no flags: the tiny fixture model on
+    /// data synthesized from a simulator run, scored on a held-out simulator bench.
+    Sft(Box<TrainSftArgs>),
+    /// CP-GRPO of a local Qwen2.5-VL critic in candle, from a merged SFT checkpoint. With no
+    /// flags: continues `train sft`'s default run.
+    Grpo(Box<TrainGrpoArgs>),
+    /// Fold a PEFT LoRA adapter into its base: a full checkpoint `local:PATH` and transformers load.
+    Merge(TrainMergeArgs),
+}
+
+/// LoRA settings shared by `train sft` and `train grpo`.
+#[derive(Debug, Args)]
+pub(crate) struct LoraArgs {
+    /// LoRA rank.
+    #[arg(long, default_value_t = 8)]
+    pub lora_r: usize,
+    /// LoRA alpha (scale alpha / r).
+    #[arg(long, default_value_t = 16.0)]
+    pub lora_alpha: f64,
+    /// Decoder projections that get adapters (the vision tower stays frozen).
+    #[arg(long, default_value = "q_proj,k_proj,v_proj,o_proj,gate_proj,up_proj,down_proj")]
+    pub lora_targets: String,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainSftArgs {
+    /// Base checkpoint directory (default: the tiny fixture model, written to train/base-tiny).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// A `precritic synth` directory or a ShareGPT .jsonl (a flywheel export); default: data
+    /// synthesized from a simulator run into train/data.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory; re-running on it resumes from its last checkpoint (default: train/sft).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// After training, score the untrained and the trained critic on this OS-Critic-Bench
+    /// directory (default, with the default data: a simulator bench of seeds the data never saw).
+    #[arg(long)]
+    pub bench: Option<PathBuf>,
+    #[command(flatten)]
+    pub lora: LoraArgs,
+    /// LoRA dropout.
+    #[arg(long, default_value_t = 0.0)]
+    pub lora_dropout: f64,
+    /// Peak learning rate (linear warm-up, cosine decay).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Passes over the data.
+    #[arg(long, default_value_t = 1.0)]
+    pub epochs: f64,
+    /// Stop after this many optimizer steps (0: the epochs decide).
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Sequences per forward pass.
+    #[arg(long, default_value_t = 1)]
+    pub micro_batch: usize,
+    /// Forward passes per optimizer step.
+    #[arg(long, default_value_t = 4)]
+    pub grad_accum: usize,
+    /// Share of steps warming up.
+    #[arg(long, default_value_t = 0.1)]
+    pub warmup_ratio: f64,
+    /// Gradient-norm clip.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_grad_norm: f64,
+    /// AdamW weight decay.
+    #[arg(long, default_value_t = 0.0)]
+    pub weight_decay: f64,
+    /// Checkpoint every N steps.
+    #[arg(long, default_value_t = 50)]
+    pub save_every: u64,
+    /// Validate every N steps (0: at the start and the end only).
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: u64,
+    /// Validation samples (0: all).
+    #[arg(long)]
+    pub eval_samples: Option<usize>,
+    /// Longest critique generated when measuring accuracy.
+    #[arg(long)]
+    pub eval_max_new_tokens: Option<usize>,
+    /// LLaMA-Factory's cutoff_len.
+    #[arg(long, default_value_t = 8192)]
+    pub cutoff_len: usize,
+    /// Use at most N training samples (0: all).
+    #[arg(long)]
+    pub max_samples: Option<usize>,
+    /// Image bounds (default: OS-Oracle's 3136 / 2007040; the tiny default model uses 50176).
+    #[arg(long)]
+    pub min_pixels: Option<u64>,
+    /// Image bounds.
+    #[arg(long)]
+    pub max_pixels: Option<u64>,
+    /// Frozen weights' dtype: f32 or bf16 (adapters are f32).
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
+    /// cpu or cuda (needs a `--features cuda` build).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Seed of data order, adapter initialisation and dropout.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Abort right after saving this step's checkpoint (for crash tests).
+    #[arg(long, hide = true)]
+    pub crash_after_step: Option<u64>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainGrpoArgs {
+    /// The merged SFT checkpoint to start from; also the KL reference (default: train/sft/merged).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Prompts with labels: a `precritic synth` directory (its training split) or a ShareGPT
+    /// .jsonl (default: train/data).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Run directory; re-running on it resumes (default: train/grpo).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Score the starting and the trained critic on this bench afterwards (default with the
+    /// default data: train/heldout-bench).
+    #[arg(long)]
+    pub bench: Option<PathBuf>,
+    #[command(flatten)]
+    pub lora: LoraArgs,
+    /// Learning rate (constant).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Optimizer steps, one rollout each (default 20; 8 for the tiny default model).
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Prompts per rollout (default 2; 1 for the tiny default model).
+    #[arg(long)]
+    pub prompts_per_step: Option<usize>,
+    /// Responses per prompt (the paper's group size: 16).
+    #[arg(long, default_value_t = 16)]
+    pub group_size: usize,
+    /// Rollout temperature.
+    #[arg(long, default_value_t = 1.0)]
+    pub temperature: f64,
+    /// Rollout nucleus mass.
+    #[arg(long, default_value_t = 1.0)]
+    pub top_p: f64,
+    /// Longest response.
+    #[arg(long)]
+    pub max_new_tokens: Option<usize>,
+    /// Ratio clip, low side.
+    #[arg(long, default_value_t = 0.2)]
+    pub clip_low: f64,
+    /// Ratio clip, high side.
+    #[arg(long, default_value_t = 0.3)]
+    pub clip_high: f64,
+    /// Dual clip for negative advantages.
+    #[arg(long, default_value_t = 3.0)]
+    pub clip_dual: f64,
+    /// KL coefficient (the paper: 3e-5).
+    #[arg(long, default_value_t = 3e-5)]
+    pub kl_coef: f64,
+    /// KL estimator: low_var_kl, kl, abs, mse.
+    #[arg(long, default_value = "low_var_kl")]
+    pub kl_estimator: String,
+    /// Sequences per forward/backward pass.
+    #[arg(long, default_value_t = 4)]
+    pub micro_batch: usize,
+    /// Gradient-norm clip.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_grad_norm: f64,
+    /// Reward weight on accuracy.
+    #[arg(long, default_value_t = 0.9)]
+    pub alpha: f64,
+    /// Reward weight on format.
+    #[arg(long, default_value_t = 0.05)]
+    pub beta: f64,
+    /// Reward weight on consistency.
+    #[arg(long, default_value_t = 0.05)]
+    pub gamma: f64,
+    /// Breaks consistency ties: an OpenAI-compatible model spec or `qwen3-local:DIR`.
+    #[arg(long, value_name = "SPEC")]
+    pub judge: Option<String>,
+    #[command(flatten)]
+    pub models: ModelArgs,
+    /// Checkpoint every N steps.
+    #[arg(long, default_value_t = 10)]
+    pub save_every: u64,
+    /// Image bounds (default: the SFT run's, from the checkpoint's precritic.json).
+    #[arg(long)]
+    pub min_pixels: Option<u64>,
+    /// Image bounds.
+    #[arg(long)]
+    pub max_pixels: Option<u64>,
+    /// Frozen weights' dtype: f32 or bf16.
+    #[arg(long, default_value = "f32")]
+    pub dtype: String,
+    /// cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// Seed of prompt order, initialisation and sampling.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainMergeArgs {
+    /// The PEFT adapter directory.
+    #[arg(long)]
+    pub adapter: PathBuf,
+    /// Its base checkpoint (default: the adapter's base_model_name_or_path).
+    #[arg(long)]
+    pub base: Option<PathBuf>,
+    /// Where the merged checkpoint goes.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Debug, Args)]

@@ -6,7 +6,9 @@
 //! - [`rules::RulesCritic`] (`rules`): checks on the UI tree and history, no model.
 //! - The paper's unified prompts ([`prompts`], byte-exact), verdict parsing ([`verdict`], exactly as
 //!   OS-Oracle's `cal_acc.py`), API critics ([`api`]), composite critics ([`composite`]), and the
-//!   local Qwen2.5-VL critic in candle (`local`, behind the `candle` feature).
+//!   local Qwen2.5-VL critic in candle (`local`, behind the `candle` feature) with what training
+//!   needs of the model: LoRA adapters in PEFT's format, a differentiable fused causal attention,
+//!   teacher-forced logits, and batched generation (which also serves concurrent online judges).
 //! - The reasoning/verdict consistency lexicons ([`consistency`]), the only copy.
 //! - OS-Critic Bench offline ([`bench`]): loading, judging, scoring with `cal_acc.py` parity,
 //!   comparing, and making benchmarks from runs.

@@ -125,16 +125,8 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
     if jobs == 0 {
         bail!("--jobs must be at least 1");
     }
-    let opts = RunOptions { out: out.clone(), jobs, sync: true };
-    let bar = Arc::new(Bar::new(quiet, "judgements"));
-    let rt = runtime(cores())?;
-    let summaries = rt.block_on(run(Arc::new(bench), critics, &opts, bar.clone()));
-    bar.0.finish_and_clear();
-    let summaries = summaries?;
+    let (summaries, report) = judge_and_score(bench, critics, &out, jobs, args.strict, quiet)?;
     let failed: usize = summaries.iter().map(|s| s.failed).sum();
-
-    let outputs: Vec<String> = summaries.iter().map(|s| s.output.display().to_string()).collect();
-    let report = score(&collect_paths(&outputs)?, &ScoreOptions { strict: args.strict, ..ScoreOptions::default() })?;
     if args.json {
         #[derive(Serialize)]
         struct Out<'a> {
@@ -162,6 +154,26 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Judge every row of `bench` with `critics` into `out` (resumable) and score the outputs.
+pub(crate) fn judge_and_score(
+    bench: Bench,
+    critics: Vec<Arc<dyn harness::Critic>>,
+    out: &std::path::Path,
+    jobs: usize,
+    strict: bool,
+    quiet: bool,
+) -> Result<(Vec<critics::bench::run::CriticRunSummary>, ScoreReport)> {
+    let opts = RunOptions { out: out.to_path_buf(), jobs, sync: true };
+    let bar = Arc::new(Bar::new(quiet, "judgements"));
+    let rt = runtime(cores())?;
+    let summaries = rt.block_on(run(Arc::new(bench), critics, &opts, bar.clone()));
+    bar.0.finish_and_clear();
+    let summaries = summaries?;
+    let outputs: Vec<String> = summaries.iter().map(|s| s.output.display().to_string()).collect();
+    let report = score(&collect_paths(&outputs)?, &ScoreOptions { strict, ..ScoreOptions::default() })?;
+    Ok((summaries, report))
 }
 
 fn score_options(args: &BenchScoreArgs) -> Result<ScoreOptions> {

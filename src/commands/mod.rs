@@ -8,6 +8,7 @@ mod perf;
 mod reward;
 mod run;
 mod synth;
+mod train;
 
 use std::collections::BTreeSet;
 use std::process::ExitCode;
@@ -25,7 +26,7 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Synth(args) => synth::synth(args, cli.quiet),
         Command::Flywheel(args) => flywheel::flywheel(args, cli.quiet),
         Command::Reward(args) => reward::reward(args, cli.quiet),
-        Command::Train(args) => train(args),
+        Command::Train(args) => train::train(args, cli.quiet),
         Command::Report(args) => report(args),
         Command::Tasks(args) => tasks(args),
         Command::Components => components(),
@@ -37,26 +38,6 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Cache(args) => inspect::cache(args),
         Command::Env(args) => env::env(args),
     }
-}
-
-fn train(args: crate::cli::TrainArgs) -> Result<ExitCode> {
-    use crate::cli::{EngineArg, TrainCommand};
-    use trainer::export::Engine;
-    let TrainCommand::Export(a) = args.command;
-    let engine = match a.engine {
-        EngineArg::EasyR1 => Engine::EasyR1,
-        EngineArg::Verl => Engine::Verl,
-        EngineArg::LlamaFactory => Engine::LlamaFactory,
-        EngineArg::MsSwift => Engine::MsSwift,
-    };
-    let summary = trainer::export::export(engine, &a.data, &a.out)?;
-    if a.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
-        let counts: Vec<String> = summary.samples.iter().map(|(k, v)| format!("{k} {v}")).collect();
-        println!("{} export in {} ({}): {}; see its README.md", summary.engine, summary.out.display(), counts.join(", "), summary.files.join(", "));
-    }
-    Ok(ExitCode::SUCCESS)
 }
 
 /// A new directory under `parent` named by the current time (`runs/20261216-134200`), with a

@@ -173,6 +173,17 @@ fn router(state: Served) -> Router {
     Router::new().route("/", get(health)).route("/score", post(score_batch)).with_state(state)
 }
 
+/// The consistency tie judge `--judge SPEC` names: `qwen3-local:DIR` in-process, else a model
+/// spec called through the model client on `handle`.
+pub(crate) fn polarity_judge(spec: &str, models: &crate::cli::ModelArgs, handle: tokio::runtime::Handle) -> Result<Arc<dyn PolarityJudge>> {
+    if let Some(dir) = spec.strip_prefix("qwen3-local:") {
+        let judge = critics::local::qwen3::Qwen3Judge::load_cpu(std::path::Path::new(dir)).map_err(|e| anyhow!("--judge {spec}: {e}"))?;
+        return Ok(Arc::new(LocalJudge { spec: spec.to_string(), judge }));
+    }
+    let backends = registry::backends(models.config.as_deref(), models.no_cache)?;
+    Ok(Arc::new(ModelJudge::new(spec, &backends, handle)?))
+}
+
 fn serve(args: RewardServeArgs, quiet: bool) -> Result<ExitCode> {
     let weights = Weights { accuracy: args.alpha, format: args.beta, consistency: args.gamma };
     if [weights.accuracy, weights.format, weights.consistency].iter().any(|w| !w.is_finite() || *w < 0.0) {
@@ -182,16 +193,8 @@ fn serve(args: RewardServeArgs, quiet: bool) -> Result<ExitCode> {
         bail!("--max-batch and --concurrency must be at least 1");
     }
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
-    let judge: Option<Arc<dyn PolarityJudge>> = match &args.judge {
-        Some(spec) if spec.starts_with("qwen3-local:") => {
-            let dir = std::path::Path::new(&spec["qwen3-local:".len()..]);
-            let judge = critics::local::qwen3::Qwen3Judge::load_cpu(dir).map_err(|e| anyhow!("--judge {spec}: {e}"))?;
-            Some(Arc::new(LocalJudge { spec: spec.clone(), judge }))
-        }
-        Some(spec) => {
-            let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
-            Some(Arc::new(ModelJudge::new(spec, &backends, runtime.handle().clone())?))
-        }
+    let judge = match &args.judge {
+        Some(spec) => Some(polarity_judge(spec, &args.models, runtime.handle().clone())?),
         None => None,
     };
     let policy = ServePolicy {

@@ -16,9 +16,8 @@
 //!   with the paper's recipe and the reward plug-ins of `plugins/`.
 //! - [`sft`]: SFT samples as token ids and labels, exactly as LLaMA-Factory's `qwen2_vl` template
 //!   makes them.
-//!
-//! # What it will own
-//! - **Native training** in candle: LoRA SFT and CP-GRPO for small runs.
+//! - [`native`]: **native training** in candle — LoRA SFT and CP-GRPO for runs that fit one
+//!   machine, on the local critic's model, adapters (PEFT format) and batched generation.
 //!
 //! # What it must not do
 //! - Reimplement the verdict parser, the prompt builder or the local model: it reuses `critics`
@@ -30,6 +29,7 @@
 
 pub mod export;
 pub mod flywheel;
+pub mod native;
 pub mod reward;
 pub mod sft;
 pub mod synth;

@@ -3,10 +3,15 @@
 //! that reads p(Yes) at the verdict (and full-sequence log-probabilities, for training).
 //!
 //! `config.rs` reads the checkpoint's configuration, `preprocess.rs` turns a screenshot into
-//! `pixel_values`, `model.rs` is the network. Verified against transformers on a tiny random model
+//! `pixel_values`, `model.rs` is the network (single-sequence and batched decoding, teacher-forced
+//! logits for training), `attention.rs` its fused causal attention (forward and backward),
+//! `lora.rs` PEFT-format adapters and merges. Concurrent judges share one decoding thread that
+//! batches every sequence in flight. Verified against transformers on a tiny random model
 //! (`critics/tests/local_parity.rs`, fixture made by `scripts/qwen25vl_fixture.py`).
 
+mod attention;
 pub mod config;
+pub mod lora;
 pub mod model;
 pub mod preprocess;
 pub mod qwen3;
@@ -19,7 +24,7 @@ use candle_core::{DType, Device, Tensor};
 use harness::rng::Rng;
 use harness::{ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError, Usage};
 
-use self::model::{Cache, QwenVl};
+use self::model::{BatchCache, Cache, Mode, QwenVl};
 use crate::prompts::PromptStyle;
 
 /// Why the local model failed.
@@ -72,6 +77,41 @@ impl Default for Sampling {
     }
 }
 
+/// One image as the model takes it.
+#[derive(Debug, Clone)]
+pub struct ImageInputs {
+    /// `[patches, patch_dim]`.
+    pub pixel_values: Tensor,
+    /// `(t, h, w)` in patches.
+    pub grid: [usize; 3],
+    /// `<|image_pad|>` tokens it takes.
+    pub tokens: usize,
+}
+
+/// What [`LocalModel::generate_batch`] records besides the tokens.
+#[derive(Debug, Clone, Copy)]
+pub struct BatchOptions {
+    /// Keep every step's logits (parity checks).
+    pub record_logits: bool,
+    /// With or without the adapters.
+    pub mode: Mode,
+}
+
+impl Default for BatchOptions {
+    fn default() -> Self {
+        BatchOptions { record_logits: false, mode: Mode::INFER }
+    }
+}
+
+/// One generated continuation.
+#[derive(Debug, Clone, Default)]
+pub struct Generated {
+    /// The new token ids (the stop token included when one was produced).
+    pub ids: Vec<u32>,
+    /// The logits each token was picked from, when recorded.
+    pub logits: Vec<Vec<f32>>,
+}
+
 /// A prepared prompt: token ids with the image placeholders expanded, and the image inputs.
 #[derive(Debug, Clone)]
 pub struct Prompt {
@@ -98,6 +138,8 @@ pub struct LocalModel {
     pub pass_order: preprocess::PassOrder,
     im_end: u32,
     endoftext: Option<u32>,
+    /// Image and video placeholder tokens, never generated.
+    placeholders: Vec<u32>,
     dir: PathBuf,
 }
 
@@ -124,6 +166,70 @@ impl LocalModel {
     /// Load a checkpoint directory (`config.json`, `model*.safetensors`, `tokenizer.json`).
     pub fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Self, LocalError> {
         let model = QwenVl::load(dir, dtype, device)?;
+        Self::with_model(model, dir)
+    }
+
+    /// Load `base` with the PEFT adapter in `adapter` merged into it (for inference).
+    pub fn load_adapted(base: &Path, adapter: &Path, dtype: DType, device: &Device) -> Result<Self, LocalError> {
+        let files = lora::AdapterFiles::read(adapter)?;
+        let mut model = QwenVl::load(base, dtype, device)?;
+        model.attach_adapter_files(&files)?;
+        model.merge_lora()?;
+        Self::with_model(model, base)
+    }
+
+    /// `dir` as a checkpoint, or as a PEFT adapter directory whose `base_model_name_or_path`
+    /// names the checkpoint (relative to the working directory, else to the adapter's own).
+    pub fn load_any(dir: &Path, dtype: DType, device: &Device) -> Result<Self, LocalError> {
+        if !dir.join(lora::ADAPTER_CONFIG).exists() {
+            return Self::load(dir, dtype, device);
+        }
+        let files = lora::AdapterFiles::read(dir)?;
+        let base = files.base_model.clone().ok_or_else(|| {
+            LocalError::Config(format!(
+                "{}: no base_model_name_or_path; name the base as local:BASE(adapter={})",
+                dir.join(lora::ADAPTER_CONFIG).display(),
+                dir.display()
+            ))
+        })?;
+        let base = [PathBuf::from(&base), dir.join(&base)].into_iter().find(|p| p.join("config.json").exists()).ok_or_else(|| {
+            LocalError::Io(format!(
+                "{}: base_model_name_or_path {base:?} is not a checkpoint directory here (nor relative to the adapter)",
+                dir.join(lora::ADAPTER_CONFIG).display()
+            ))
+        })?;
+        let mut model = QwenVl::load(&base, dtype, device)?;
+        model.attach_adapter_files(&files)?;
+        model.merge_lora()?;
+        let mut local = Self::with_model(model, &base)?;
+        local.apply_settings(dir)?;
+        Ok(local)
+    }
+
+    /// Read the image bounds a precritic-trained checkpoint or adapter was trained with
+    /// ([`SETTINGS_FILE`] in `dir`, when there is one).
+    pub fn apply_settings(&mut self, dir: &Path) -> Result<(), LocalError> {
+        let path = dir.join(SETTINGS_FILE);
+        let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| LocalError::Config(format!("{}: {e}", path.display())))?;
+        for (field, slot) in [("min_pixels", &mut self.min_pixels), ("max_pixels", &mut self.max_pixels)] {
+            if let Some(x) = v.get(field) {
+                *slot = x.as_u64().ok_or_else(|| LocalError::Config(format!("{}: `{field}` is not a whole number", path.display())))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Write the image bounds into `dir` ([`SETTINGS_FILE`]), so the critic a training run writes
+    /// sees screenshots as it was trained on them.
+    pub fn write_settings(&self, dir: &Path) -> Result<(), LocalError> {
+        let path = dir.join(SETTINGS_FILE);
+        let text = serde_json::json!({"min_pixels": self.min_pixels, "max_pixels": self.max_pixels}).to_string();
+        std::fs::write(&path, text + "\n").map_err(|e| LocalError::Io(format!("{}: {e}", path.display())))
+    }
+
+    /// Wrap a loaded network with the tokenizer of `dir`.
+    pub fn with_model(model: QwenVl, dir: &Path) -> Result<Self, LocalError> {
         let tok_path = dir.join("tokenizer.json");
         if !tok_path.exists() {
             return Err(LocalError::Io(format!("{}: missing (the model's tokenizer)", tok_path.display())));
@@ -131,8 +237,11 @@ impl LocalModel {
         let tokenizer = tokenizers::Tokenizer::from_file(&tok_path).map_err(|e| LocalError::Tokenizer(format!("{}: {e}", tok_path.display())))?;
         let im_end = tokenizer.token_to_id("<|im_end|>").ok_or_else(|| LocalError::Tokenizer(format!("{}: no <|im_end|> token", tok_path.display())))?;
         let endoftext = tokenizer.token_to_id("<|endoftext|>");
+        let cfg = &model.config;
+        let mut placeholders = vec![cfg.image_token_id];
+        placeholders.extend(tokenizer.token_to_id("<|video_pad|>"));
         // OS-Oracle's evaluation bounds (inferencer.py): 4*28*28 and 2560*28*28.
-        Ok(LocalModel {
+        let mut local = LocalModel {
             model,
             tokenizer,
             min_pixels: 3136,
@@ -140,8 +249,32 @@ impl LocalModel {
             pass_order: preprocess::PassOrder::default(),
             im_end,
             endoftext,
+            placeholders,
             dir: dir.to_path_buf(),
-        })
+        };
+        local.apply_settings(dir)?;
+        Ok(local)
+    }
+
+    /// An encoded image (PNG/JPEG bytes) as the processor prepares it at this model's bounds.
+    pub fn image_inputs(&self, bytes: &[u8]) -> Result<ImageInputs, LocalError> {
+        let cfg = &self.model.config.vision;
+        let p =
+            preprocess::preprocess(bytes, self.min_pixels, self.max_pixels, cfg.patch_size, cfg.spatial_merge_size, cfg.temporal_patch_size, self.pass_order)?;
+        let tokens = p.tokens(cfg.spatial_merge_size);
+        let rows = p.pixel_values.len() / cfg.patch_dim();
+        let pixel_values = Tensor::from_vec(p.pixel_values, (rows, cfg.patch_dim()), self.model.device())?;
+        Ok(ImageInputs { pixel_values, grid: p.grid_thw, tokens })
+    }
+
+    /// The tokenizer.
+    pub fn tokenizer(&self) -> &tokenizers::Tokenizer {
+        &self.tokenizer
+    }
+
+    /// The checkpoint directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
 
     /// Token ids of `text` (special tokens in the text are recognised, none are added).
@@ -157,25 +290,13 @@ impl LocalModel {
     /// The prompt for system + user(image, text), `assistant_prefix` appended after the
     /// generation prompt (for scoring).
     pub fn prompt(&self, system: &str, user_text: &str, image: Option<&[u8]>, assistant_prefix: &str) -> Result<Prompt, LocalError> {
-        let cfg = &self.model.config.vision;
         let rendered = render_chat(system, user_text, image.is_some()) + assistant_prefix;
         let ids = self.encode(&rendered)?;
         let (pixel_values, grids, tokens) = match image {
             None => (None, vec![], 0),
             Some(bytes) => {
-                let p = preprocess::preprocess(
-                    bytes,
-                    self.min_pixels,
-                    self.max_pixels,
-                    cfg.patch_size,
-                    cfg.spatial_merge_size,
-                    cfg.temporal_patch_size,
-                    self.pass_order,
-                )?;
-                let tokens = p.tokens(cfg.spatial_merge_size);
-                let rows = p.pixel_values.len() / cfg.patch_dim();
-                let t = Tensor::from_vec(p.pixel_values, (rows, cfg.patch_dim()), self.model.device())?;
-                (Some(t), vec![p.grid_thw], tokens)
+                let img = self.image_inputs(bytes)?;
+                (Some(img.pixel_values), vec![img.grid], img.tokens)
             }
         };
         let pad = self.model.config.image_token_id;
@@ -190,19 +311,28 @@ impl LocalModel {
         Ok(Prompt { ids: expanded, pixel_values, grids, rendered })
     }
 
-    fn pick(&self, logits: &[f32], s: &Sampling, rng: &mut Rng) -> u32 {
+    /// The next token from `logits`: the first maximum when greedy, else a nucleus sample.
+    /// Never an image or video placeholder (`<|image_pad|>`, `<|video_pad|>`): a critique has no
+    /// images, and a sampled placeholder would make the sequence unreadable to every Qwen2.5-VL
+    /// implementation — transformers' forward, too, refuses placeholders that do not match the
+    /// images — when the response is scored, as GRPO scores it. (`<|vision_start|>` and
+    /// `<|vision_end|>` stay allowed: alone they change nothing, and HF's greedy decoding of the
+    /// fixture emits them.)
+    pub fn pick(&self, logits: &[f32], s: &Sampling, rng: &mut Rng) -> u32 {
+        let allowed = |i: usize| !self.placeholders.contains(&(i as u32));
         if s.temperature <= 0.0 {
             // First maximum, as torch.argmax.
-            let mut best = 0;
+            let mut best: Option<usize> = None;
             for (i, &l) in logits.iter().enumerate() {
-                if l > logits[best] {
-                    best = i;
+                if allowed(i) && best.is_none_or(|b| l > logits[b]) {
+                    best = Some(i);
                 }
             }
-            return best as u32;
+            return best.unwrap_or(0) as u32;
         }
         let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max) as f64;
-        let mut probs: Vec<(usize, f64)> = logits.iter().enumerate().map(|(i, &l)| (i, ((l as f64 - max) / s.temperature).exp())).collect();
+        let mut probs: Vec<(usize, f64)> =
+            logits.iter().enumerate().filter(|(i, _)| allowed(*i)).map(|(i, &l)| (i, ((l as f64 - max) / s.temperature).exp())).collect();
         let total: f64 = probs.iter().map(|p| p.1).sum();
         probs.iter_mut().for_each(|p| p.1 /= total);
         probs.sort_by(|a, b| b.1.total_cmp(&a.1));
@@ -244,6 +374,86 @@ impl LocalModel {
         Ok((out, cache))
     }
 
+    /// Whether `token` ends a generation.
+    pub fn is_stop(&self, token: u32) -> bool {
+        token == self.im_end || Some(token) == self.endoftext
+    }
+
+    /// Sample `samples_per_prompt` continuations of each prompt, all of them decoded together in
+    /// one batch: each prompt is prefilled once, its cache shared by its samples' rows, the rows
+    /// left-padded to one length with the padding masked, and a row leaves the batch when it
+    /// stops. `seeds` gives each row's sampling seed (prompt-major); results come in that order.
+    pub fn generate_batch(
+        &self,
+        prompts: &[&Prompt],
+        samples_per_prompt: usize,
+        s: &Sampling,
+        seeds: &[u64],
+        options: BatchOptions,
+    ) -> Result<Vec<Generated>, LocalError> {
+        let rows = prompts.len() * samples_per_prompt;
+        if seeds.len() != rows {
+            return Err(LocalError::Input(format!("{} seeds for {rows} rows", seeds.len())));
+        }
+        let mut out: Vec<Generated> = (0..rows).map(|_| Generated::default()).collect();
+        if rows == 0 || s.max_new_tokens == 0 {
+            return Ok(out);
+        }
+        let mut rngs: Vec<Rng> = seeds.iter().map(|&seed| Rng::new(seed)).collect();
+        let mut caches = Vec::with_capacity(prompts.len());
+        let mut next = Vec::with_capacity(rows);
+        let mut live = Vec::with_capacity(rows);
+        for (i, p) in prompts.iter().enumerate() {
+            let mut cache = Cache::default();
+            let first: Vec<f32> = self.model.prefill_with(&p.ids, p.pixel_values.as_ref(), &p.grids, &mut cache, false, options.mode)?.squeeze(0)?.to_vec1()?;
+            for j in 0..samples_per_prompt {
+                let r = i * samples_per_prompt + j;
+                let token = self.pick(&first, s, &mut rngs[r]);
+                out[r].ids.push(token);
+                if options.record_logits {
+                    out[r].logits.push(first.clone());
+                }
+                if !self.is_stop(token) && s.max_new_tokens > 1 {
+                    live.push(r);
+                    next.push(token);
+                }
+            }
+            caches.push(cache);
+        }
+        if live.is_empty() {
+            return Ok(out);
+        }
+        let members: Vec<&Cache> = live.iter().map(|&r| &caches[r / samples_per_prompt]).collect();
+        let mut batch = BatchCache::stack(&members)?;
+        drop(caches);
+        while !live.is_empty() {
+            let logits: Vec<Vec<f32>> = self.model.decode_batch(&next, &mut batch, options.mode)?.to_vec2()?;
+            let mut keep = Vec::with_capacity(live.len());
+            let (mut still, mut tokens) = (Vec::with_capacity(live.len()), Vec::with_capacity(live.len()));
+            for (k, (&r, row)) in live.iter().zip(&logits).enumerate() {
+                let token = self.pick(row, s, &mut rngs[r]);
+                out[r].ids.push(token);
+                if options.record_logits {
+                    out[r].logits.push(row.clone());
+                }
+                if !self.is_stop(token) && out[r].ids.len() < s.max_new_tokens {
+                    keep.push(k);
+                    still.push(r);
+                    tokens.push(token);
+                }
+            }
+            if still.is_empty() {
+                break;
+            }
+            if still.len() < live.len() {
+                batch.retain(&keep)?;
+            }
+            live = still;
+            next = tokens;
+        }
+        Ok(out)
+    }
+
     /// p(Yes) for the next token after `prompt`: the probabilities of `yes` and `no` renormalised.
     pub fn p_yes_next(&self, prompt: &Prompt, yes: u32, no: u32) -> Result<f64, LocalError> {
         let mut cache = Cache::default();
@@ -269,6 +479,17 @@ impl LocalModel {
         Ok(out)
     }
 
+    /// Finish a critique whose verdict cannot be read: append the verification line's question
+    /// and answer it with the likelier of " Yes" / " No" (constrained decoding of the verdict);
+    /// the completed text and p(Yes). `None` when the tokenizer has no single-token answers.
+    pub fn forced_verdict(&self, system: &str, user_text: &str, image: Option<&[u8]>, critique: &str) -> Result<Option<(String, f64)>, LocalError> {
+        let (Some(yes), Some(no)) = (self.single_token(" Yes"), self.single_token(" No")) else { return Ok(None) };
+        let trimmed = critique.trim_end();
+        let prefix = if trimmed.is_empty() { format!("Verification: {VERDICT_QUESTION}") } else { format!("{trimmed}\nVerification: {VERDICT_QUESTION}") };
+        let p = self.p_yes_next(&self.prompt(system, user_text, image, &prefix)?, yes, no)?;
+        Ok(Some((format!("{prefix}{}", if p >= 0.5 { " Yes" } else { " No" }), p)))
+    }
+
     /// The single token of `text`, if it is one.
     pub fn single_token(&self, text: &str) -> Option<u32> {
         match self.encode(text).ok()?.as_slice() {
@@ -278,14 +499,138 @@ impl LocalModel {
     }
 }
 
+/// Image bounds of a precritic-trained checkpoint or adapter (`{"min_pixels", "max_pixels"}`).
+pub const SETTINGS_FILE: &str = "precritic.json";
+
 /// The question the critique ends with; p(Yes) is read right after it.
 const VERDICT_QUESTION: &str = "Does this action contribute to the completion of the task? (Yes/No)";
+
+/// A generation asked of the batching worker.
+struct Job {
+    prompt: Prompt,
+    sampling: Sampling,
+    reply: tokio::sync::oneshot::Sender<Result<Vec<u32>, String>>,
+}
+
+/// A row of the worker's running batch.
+struct Row {
+    job: Job,
+    rng: Rng,
+    ids: Vec<u32>,
+}
+
+/// The thread that owns decoding for a [`LocalCritic`]: concurrent judges (`run --jobs N`) send
+/// their prompts here, and every sequence in flight is decoded in one batch, a new request
+/// joining at the next step (continuous batching) instead of waiting for the others to finish.
+fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, max_rows: usize) {
+    let mut rows: Vec<Row> = Vec::new();
+    let mut batch: Option<BatchCache> = None;
+    let mut next: Vec<u32> = Vec::new();
+    loop {
+        // Admit: block when idle, else take whatever is waiting.
+        let mut arrived = Vec::new();
+        if rows.is_empty() {
+            match jobs.recv() {
+                Ok(job) => arrived.push(job),
+                Err(_) => return,
+            }
+        }
+        while rows.len() + arrived.len() < max_rows {
+            match jobs.try_recv() {
+                Ok(job) => arrived.push(job),
+                Err(_) => break,
+            }
+        }
+        for job in arrived {
+            let mut cache = Cache::default();
+            let first = model
+                .model
+                .prefill(&job.prompt.ids, job.prompt.pixel_values.as_ref(), &job.prompt.grids, &mut cache, false)
+                .and_then(|l| Ok(l.squeeze(0)?.to_vec1::<f32>()?));
+            let first = match first {
+                Ok(f) => f,
+                Err(e) => {
+                    let _ = job.reply.send(Err(e.to_string()));
+                    continue;
+                }
+            };
+            let mut rng = Rng::new(job.sampling.seed);
+            let token = model.pick(&first, &job.sampling, &mut rng);
+            if model.is_stop(token) || job.sampling.max_new_tokens <= 1 {
+                let _ = job.reply.send(Ok(vec![token]));
+                continue;
+            }
+            let joined = BatchCache::stack(&[&cache]).and_then(|one| match batch.as_mut() {
+                Some(b) => b.append(one),
+                None => {
+                    batch = Some(one);
+                    Ok(())
+                }
+            });
+            if let Err(e) = joined {
+                let _ = job.reply.send(Err(e.to_string()));
+                continue;
+            }
+            rows.push(Row { job, rng, ids: vec![token] });
+            next.push(token);
+        }
+        let Some(cache) = batch.as_mut() else { continue };
+        if rows.is_empty() {
+            continue;
+        }
+        let logits = model.model.decode_batch(&next, cache, Mode::INFER).and_then(|l| Ok(l.to_vec2::<f32>()?));
+        let logits = match logits {
+            Ok(l) => l,
+            Err(e) => {
+                for row in rows.drain(..) {
+                    let _ = row.job.reply.send(Err(e.to_string()));
+                }
+                batch = None;
+                next.clear();
+                continue;
+            }
+        };
+        let mut keep = Vec::with_capacity(rows.len());
+        let mut kept_rows = Vec::with_capacity(rows.len());
+        next.clear();
+        for (k, (mut row, logit)) in rows.drain(..).zip(&logits).enumerate() {
+            let token = model.pick(logit, &row.job.sampling, &mut row.rng);
+            row.ids.push(token);
+            if model.is_stop(token) || row.ids.len() >= row.job.sampling.max_new_tokens {
+                let _ = row.job.reply.send(Ok(row.ids));
+            } else {
+                keep.push(k);
+                next.push(token);
+                kept_rows.push(row);
+            }
+        }
+        rows = kept_rows;
+        if rows.is_empty() {
+            batch = None;
+        } else if keep.len() < logits.len() {
+            if let Some(Err(e)) = batch.as_mut().map(|b| b.retain(&keep)) {
+                for row in rows.drain(..) {
+                    let _ = row.job.reply.send(Err(e.to_string()));
+                }
+                batch = None;
+                next.clear();
+            }
+        }
+    }
+}
 
 /// `local:PATH`, `local-os-oracle:PATH`: a critic running the model in-process.
 pub struct LocalCritic {
     spec: String,
-    model: Arc<std::sync::Mutex<LocalModel>>,
+    model: Arc<LocalModel>,
+    jobs: std::sync::mpsc::Sender<Job>,
+    /// Bounds the prompt preparations and p(Yes) prefills running beside the batching thread:
+    /// each holds a prompt's activations, and `--jobs 32` of them at once would exhaust memory.
+    heavy: tokio::sync::Semaphore,
     sampling: Sampling,
+    /// `force_verdict=true`: answer the verification question by p(Yes) when the critique ends
+    /// without a readable verdict (see [`LocalModel::forced_verdict`]).
+    force_verdict: bool,
 }
 
 impl std::fmt::Debug for LocalCritic {
@@ -295,7 +640,8 @@ impl std::fmt::Debug for LocalCritic {
 }
 
 /// Parameters `local:PATH` takes.
-pub const PARAMS: &[&str] = &["dtype", "device", "max_new_tokens", "temperature", "top_p", "min_pixels", "max_pixels", "pillow"];
+pub const PARAMS: &[&str] =
+    &["dtype", "device", "max_new_tokens", "temperature", "top_p", "min_pixels", "max_pixels", "pillow", "adapter", "max_batch", "force_verdict"];
 
 fn spec_err(spec: &Spec, message: impl Into<String>) -> SpecError {
     SpecError { input: spec.to_string(), message: message.into() }
@@ -303,6 +649,8 @@ fn spec_err(spec: &Spec, message: impl Into<String>) -> SpecError {
 
 impl LocalCritic {
     /// Build from `local:PATH(...)`; loads the model now, so that a bad path fails before work.
+    /// `PATH` is a checkpoint or a PEFT adapter directory (its base from
+    /// `base_model_name_or_path`); `adapter=DIR` puts an adapter on the checkpoint `PATH`.
     pub fn from_spec(spec: &Spec) -> Result<Self, SpecError> {
         spec.expect_params(PARAMS)?;
         let dir = spec.arg.as_deref().ok_or_else(|| spec_err(spec, "give the checkpoint directory: `local:PATH`"))?;
@@ -326,7 +674,17 @@ impl LocalCritic {
             max_new_tokens: num("max_new_tokens", 1.0..=1e6, 1024.0)? as usize,
             seed: 0,
         };
-        let mut model = LocalModel::load(Path::new(dir), dtype, &device).map_err(|e| spec_err(spec, e.to_string()))?;
+        let max_batch = num("max_batch", 1.0..=1024.0, 16.0)? as usize;
+        let force_verdict = match spec.param("force_verdict") {
+            None | Some("false") => false,
+            Some("true") => true,
+            Some(other) => return Err(spec_err(spec, format!("`force_verdict`: {other:?} is not true or false"))),
+        };
+        let loaded = match spec.param("adapter") {
+            Some(adapter) => LocalModel::load_adapted(Path::new(dir), Path::new(adapter), dtype, &device),
+            None => LocalModel::load_any(Path::new(dir), dtype, &device),
+        };
+        let mut model = loaded.map_err(|e| spec_err(spec, e.to_string()))?;
         if min_pixels > 0.0 {
             model.min_pixels = min_pixels as u64;
         }
@@ -338,52 +696,76 @@ impl LocalCritic {
             Some("12") => preprocess::PassOrder::Pillow12,
             Some(other) => return Err(spec_err(spec, format!("`pillow`: {other:?} is not 13 (the default) or 12 (the pass order of Pillow <= 12.3)"))),
         };
-        Ok(LocalCritic { spec: spec.to_string(), model: Arc::new(std::sync::Mutex::new(model)), sampling })
+        let model = Arc::new(model);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let worker_model = model.clone();
+        std::thread::Builder::new()
+            .name("local-critic-batch".into())
+            .spawn(move || batch_worker(worker_model, rx, max_batch))
+            .map_err(|e| spec_err(spec, format!("starting the batching thread: {e}")))?;
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        Ok(LocalCritic { spec: spec.to_string(), model, jobs: tx, heavy: tokio::sync::Semaphore::new(cores), sampling, force_verdict })
     }
 
-    fn judge_blocking(model: &LocalModel, system: &str, user_text: &str, png: &[u8], sampling: &Sampling) -> Result<Critique, LocalError> {
-        let started = std::time::Instant::now();
-        let prompt = model.prompt(system, user_text, Some(png), "")?;
-        let (ids, _) = model.generate(&prompt, sampling)?;
-        let text = model.decode(&ids)?;
-        // p(Yes) where the critique asks the verdict question: score the next token after it.
-        let p_yes = match (text.rfind(VERDICT_QUESTION), model.single_token(" Yes"), model.single_token(" No")) {
-            (Some(at), Some(y), Some(n)) => {
-                let prefix = &text[..at + VERDICT_QUESTION.len()];
-                let scored = model.prompt(system, user_text, Some(png), prefix)?;
-                Some(model.p_yes_next(&scored, y, n)?)
-            }
-            _ => None,
-        };
-        let usage = Usage {
-            calls: 1,
-            cached_calls: 0,
-            input_tokens: prompt.ids.len() as u64,
-            output_tokens: ids.len() as u64,
-            latency_ms: started.elapsed().as_secs_f64() * 1000.0,
-            cost_usd: 0.0,
-        };
-        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new() })
+    /// Generate through the batching worker.
+    async fn generate(&self, prompt: Prompt, sampling: Sampling) -> Result<Vec<u32>, ComponentError> {
+        let (reply, answer) = tokio::sync::oneshot::channel();
+        self.jobs.send(Job { prompt, sampling, reply }).map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?;
+        answer.await.map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?.map_err(ComponentError::fatal)
     }
 }
 
 #[async_trait]
 impl Critic for LocalCritic {
     fn info(&self) -> ComponentInfo {
-        let dir = self.model.lock().map(|m| m.dir.display().to_string()).unwrap_or_default();
-        ComponentInfo::new(self.spec.clone(), format!("Qwen2.5-VL in-process (candle) from {dir}, OS-Oracle unified prompt"))
+        ComponentInfo::new(self.spec.clone(), format!("Qwen2.5-VL in-process (candle) from {}, OS-Oracle unified prompt", self.model.dir.display()))
     }
 
     async fn judge(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Critique, ComponentError> {
+        let started = std::time::Instant::now();
         let obs = ctx.observation;
-        let prompt = crate::api::context_prompt(ctx, proposal, PromptStyle::Standard)?;
+        let text_prompt = crate::api::context_prompt(ctx, proposal, PromptStyle::Standard)?;
         let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?.to_vec();
-        let (model, sampling) = (self.model.clone(), Sampling { seed: ctx.seed, ..self.sampling.clone() });
-        tokio::task::spawn_blocking(move || {
-            let m = model.lock().map_err(|_| ComponentError::fatal("the local model's lock was poisoned"))?;
-            Self::judge_blocking(&m, &prompt.system, &prompt.user_text, &png, &sampling).map_err(|e| ComponentError::fatal(e.to_string()))
+        let sampling = Sampling { seed: ctx.seed, ..self.sampling.clone() };
+        let model = self.model.clone();
+        let (system, user_text) = (text_prompt.system.clone(), text_prompt.user_text.clone());
+        let png_for_prompt = png.clone();
+        let permit = self.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
+        let prompt = tokio::task::spawn_blocking(move || model.prompt(&system, &user_text, Some(&png_for_prompt), ""))
+            .await
+            .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
+            .map_err(|e| ComponentError::fatal(e.to_string()))?;
+        drop(permit);
+        let input_tokens = prompt.ids.len() as u64;
+        let ids = self.generate(prompt, sampling).await?;
+        let permit = self.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
+        let model = self.model.clone();
+        let (system, user_text) = (text_prompt.system, text_prompt.user_text);
+        let output_tokens = ids.len() as u64;
+        let force = self.force_verdict;
+        let (text, p_yes) = tokio::task::spawn_blocking(move || -> Result<(String, Option<f64>), LocalError> {
+            let text = model.decode(&ids)?;
+            // p(Yes) where the critique asks the verdict question: score the next token after it.
+            let p_yes = match (text.rfind(VERDICT_QUESTION), model.single_token(" Yes"), model.single_token(" No")) {
+                (Some(at), Some(y), Some(n)) => {
+                    let prefix = &text[..at + VERDICT_QUESTION.len()];
+                    let scored = model.prompt(&system, &user_text, Some(&png), prefix)?;
+                    Some(model.p_yes_next(&scored, y, n)?)
+                }
+                _ => None,
+            };
+            if force && !matches!(crate::verdict::parse(&text), harness::Verdict::Yes | harness::Verdict::No) {
+                if let Some((forced, p)) = model.forced_verdict(&system, &user_text, Some(&png), &text)? {
+                    return Ok((forced, Some(p)));
+                }
+            }
+            Ok((text, p_yes))
         })
         .await
         .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
+        .map_err(|e| ComponentError::fatal(e.to_string()))?;
+        drop(permit);
+        let usage = Usage { calls: 1, cached_calls: 0, input_tokens, output_tokens, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
+        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new() })
     }
 }

@@ -58,7 +58,11 @@ impl Weights {
     }
 
     fn linear(&self, prefix: &str, bias: bool) -> Result<Linear> {
-        Ok(Linear { w: self.get(&format!("{prefix}.weight"))?.t()?.contiguous()?, b: if bias { Some(self.get(&format!("{prefix}.bias"))?) } else { None } })
+        Ok(Linear {
+            w: self.get(&format!("{prefix}.weight"))?.t()?.contiguous()?,
+            b: if bias { Some(self.get(&format!("{prefix}.bias"))?) } else { None },
+            lora: None,
+        })
     }
 
     fn norm(&self, name: &str, eps: f64) -> Result<RmsNorm> {
@@ -66,21 +70,80 @@ impl Weights {
     }
 }
 
-/// `x W^T + b`, with `W^T` stored.
+/// `x W^T + b`, with `W^T` stored, plus a LoRA adapter's `(α/r)·B A x` when one is attached.
 #[derive(Debug, Clone)]
-struct Linear {
+pub(crate) struct Linear {
     w: Tensor,
     b: Option<Tensor>,
+    pub(crate) lora: Option<Lora>,
+}
+
+/// A LoRA adapter on a [`Linear`]: `A` `[r, in]` and `B` `[out, r]` as PEFT stores them (f32,
+/// trainable when they are `Var`s), scaled by `α/r`.
+#[derive(Debug, Clone)]
+pub(crate) struct Lora {
+    pub(crate) a: Tensor,
+    pub(crate) b: Tensor,
+    pub(crate) scale: f64,
+    pub(crate) dropout: f64,
+    /// Distinguishes this layer's dropout masks from every other layer's.
+    pub(crate) salt: u64,
 }
 
 impl Linear {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let y = x.matmul(&self.w)?;
-        Ok(match &self.b {
-            Some(b) => y.broadcast_add(b)?,
-            None => y,
-        })
+    /// Input and output widths.
+    pub(crate) fn shape(&self) -> Result<(usize, usize)> {
+        Ok(self.w.dims2()?)
     }
+
+    /// `W^T` `[in, out]` as loaded.
+    pub(crate) fn weight_t(&self) -> &Tensor {
+        &self.w
+    }
+
+    /// Replace `W^T` (a merge).
+    pub(crate) fn set_weight_t(&mut self, w: Tensor) {
+        self.w = w;
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_mode(x, Mode::BASE)
+    }
+
+    fn forward_mode(&self, x: &Tensor, mode: Mode) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let (rows, width) = (dims[..dims.len() - 1].iter().product::<usize>(), dims[dims.len() - 1]);
+        let flat = x.reshape((rows, width))?;
+        let mut y = flat.matmul(&self.w)?;
+        if let Some(b) = &self.b {
+            y = y.broadcast_add(b)?;
+        }
+        if let (true, Some(lora)) = (mode.adapters, &self.lora) {
+            let mut input = flat.to_dtype(DType::F32)?;
+            if mode.train && lora.dropout > 0.0 {
+                input = (input * dropout_mask(rows, width, lora.dropout, mode.dropout_seed ^ lora.salt, x.device())?)?;
+            }
+            // Outside training the adapters are constants: detached, no pass records a graph (a
+            // KV cache built from tracked tensors would chain every decoding step's tensors).
+            let (a, b) = if mode.train { (lora.a.clone(), lora.b.clone()) } else { (lora.a.detach(), lora.b.detach()) };
+            let delta = (input.matmul(&a.t()?)?.matmul(&b.t()?)? * lora.scale)?;
+            let delta = delta.to_dtype(y.dtype())?;
+            y = (y + delta)?;
+        }
+        let mut out = dims;
+        let last = out.len() - 1;
+        out[last] = y.dim(1)?;
+        Ok(y.reshape(out)?)
+    }
+}
+
+/// Inverted dropout's mask `[rows, width]`: 0 with probability `p`, else `1/(1-p)`, from a seeded
+/// generator so a resumed run draws the masks an uninterrupted one does.
+fn dropout_mask(rows: usize, width: usize, p: f64, seed: u64, device: &Device) -> Result<Tensor> {
+    let mut rng = harness::rng::Rng::new(seed);
+    let keep = (1.0 / (1.0 - p)) as f32;
+    let values: Vec<f32> = (0..rows * width).map(|_| if rng.next_f64() < p { 0.0 } else { keep }).collect();
+    Ok(Tensor::from_vec(values, (rows, width), device)?)
 }
 
 /// RMSNorm computed in f32, as `Qwen2RMSNorm`.
@@ -339,14 +402,127 @@ struct DecoderLayer {
     down: Linear,
 }
 
+impl DecoderLayer {
+    /// The projections LoRA can adapt, with the module paths PEFT names them by.
+    fn projections_mut(&mut self) -> [(&'static str, &mut Linear); 7] {
+        [
+            ("self_attn.q_proj", &mut self.q),
+            ("self_attn.k_proj", &mut self.k),
+            ("self_attn.v_proj", &mut self.v),
+            ("self_attn.o_proj", &mut self.o),
+            ("mlp.gate_proj", &mut self.gate),
+            ("mlp.up_proj", &mut self.up),
+            ("mlp.down_proj", &mut self.down),
+        ]
+    }
+}
+
 /// Key/value cache of one sequence, with its M-RoPE offset.
 #[derive(Debug, Clone, Default)]
 pub struct Cache {
+    /// Per layer `[1, kv_heads, len, head_dim]` keys and values.
     kv: Vec<Option<(Tensor, Tensor)>>,
     /// Tokens cached.
     pub len: usize,
     /// `max(position) + 1 - prompt length`: decode positions are `len + rope_delta`.
     pub rope_delta: i64,
+}
+
+/// Key/value caches of several sequences decoded in lock-step: one row per sequence, each
+/// left-padded to the longest, with the padding masked out of attention.
+#[derive(Debug, Clone)]
+pub struct BatchCache {
+    /// Per layer `[rows, kv_heads, len, head_dim]`.
+    kv: Vec<(Tensor, Tensor)>,
+    /// Leading padding slots per row.
+    pads: Vec<usize>,
+    /// The M-RoPE position of each row's next token.
+    next_position: Vec<i64>,
+    /// Slots per row, padding included.
+    len: usize,
+}
+
+impl BatchCache {
+    /// Stack single-sequence caches (each used as many times as it appears) into one batch.
+    pub fn stack(caches: &[&Cache]) -> Result<Self> {
+        let first = caches.first().ok_or_else(|| LocalError::Input("a batch of no sequences".into()))?;
+        let layers = first.kv.len();
+        let len = caches.iter().map(|c| c.len).max().unwrap_or(0);
+        let mut kv = Vec::with_capacity(layers);
+        for li in 0..layers {
+            let (mut ks, mut vs) = (Vec::with_capacity(caches.len()), Vec::with_capacity(caches.len()));
+            for c in caches {
+                let (k, v) = c.kv.get(li).and_then(|x| x.as_ref()).ok_or_else(|| LocalError::Input("stacking a cache that holds no tokens".into()))?;
+                ks.push(left_pad(k, len - c.len)?);
+                vs.push(left_pad(v, len - c.len)?);
+            }
+            kv.push((Tensor::cat(&ks, 0)?, Tensor::cat(&vs, 0)?));
+        }
+        Ok(BatchCache {
+            kv,
+            pads: caches.iter().map(|c| len - c.len).collect(),
+            next_position: caches.iter().map(|c| c.len as i64 + c.rope_delta).collect(),
+            len,
+        })
+    }
+
+    /// Rows in the batch.
+    pub fn rows(&self) -> usize {
+        self.pads.len()
+    }
+
+    /// Keep only `rows` (in that order): finished sequences leave the batch.
+    pub fn retain(&mut self, rows: &[usize]) -> Result<()> {
+        if rows.iter().any(|&r| r >= self.rows()) {
+            return Err(LocalError::Input(format!("row out of range of a batch of {}", self.rows())));
+        }
+        let device = self.kv.first().map(|(k, _)| k.device().clone()).unwrap_or(Device::Cpu);
+        let index = Tensor::from_vec(rows.iter().map(|&r| r as u32).collect::<Vec<_>>(), rows.len(), &device)?;
+        for (k, v) in &mut self.kv {
+            *k = k.index_select(&index, 0)?;
+            *v = v.index_select(&index, 0)?;
+        }
+        self.pads = rows.iter().map(|&r| self.pads[r]).collect();
+        self.next_position = rows.iter().map(|&r| self.next_position[r]).collect();
+        // Drop padding every remaining row has.
+        let common = self.pads.iter().copied().min().unwrap_or(0);
+        if common > 0 {
+            for (k, v) in &mut self.kv {
+                *k = k.narrow(2, common, self.len - common)?;
+                *v = v.narrow(2, common, self.len - common)?;
+            }
+            self.pads.iter_mut().for_each(|p| *p -= common);
+            self.len -= common;
+        }
+        Ok(())
+    }
+
+    /// Add another batch's rows after this one's (a request joining a running batch).
+    pub fn append(&mut self, other: BatchCache) -> Result<()> {
+        let len = self.len.max(other.len);
+        let (grow_self, grow_other) = (len - self.len, len - other.len);
+        let mut kv = Vec::with_capacity(self.kv.len());
+        for ((k, v), (ok, ov)) in self.kv.iter().zip(&other.kv) {
+            kv.push((
+                Tensor::cat(&[&left_pad(k, grow_self)?, &left_pad(ok, grow_other)?], 0)?,
+                Tensor::cat(&[&left_pad(v, grow_self)?, &left_pad(ov, grow_other)?], 0)?,
+            ));
+        }
+        self.kv = kv;
+        self.pads = self.pads.iter().map(|p| p + grow_self).chain(other.pads.iter().map(|p| p + grow_other)).collect();
+        self.next_position.extend(other.next_position);
+        self.len = len;
+        Ok(())
+    }
+}
+
+/// `t` `[rows, heads, len, d]` with `n` zero slots in front of `len`.
+fn left_pad(t: &Tensor, n: usize) -> Result<Tensor> {
+    if n == 0 {
+        return Ok(t.clone());
+    }
+    let (b, h, _, d) = t.dims4()?;
+    Ok(Tensor::cat(&[&Tensor::zeros((b, h, n, d), t.dtype(), t.device())?, t], 2)?)
 }
 
 /// transformers' `get_rope_index` for one unpadded sequence of images and text: positions
@@ -396,6 +572,80 @@ pub fn rope_index(ids: &[u32], grids: &[[usize; 3]], image_token: u32, vision_st
     Ok((vec![a, b, c], max + 1 - ids.len() as i64))
 }
 
+/// How a decoder pass runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mode {
+    /// Apply the LoRA adapters; `false` is the base model (GRPO's reference).
+    pub adapters: bool,
+    /// Build a graph gradients can flow through: differentiable softmax (candle's fused one has
+    /// no backward), LoRA dropout on, no attention chunking.
+    pub train: bool,
+    /// Seed of the LoRA dropout masks of this pass (train only).
+    pub dropout_seed: u64,
+}
+
+impl Mode {
+    /// Inference with the adapters.
+    pub const INFER: Mode = Mode { adapters: true, train: false, dropout_seed: 0 };
+    /// Inference without the adapters.
+    pub const BASE: Mode = Mode { adapters: false, train: false, dropout_seed: 0 };
+
+    /// A training pass whose dropout masks derive from `seed`.
+    pub fn train(seed: u64) -> Mode {
+        Mode { adapters: true, train: true, dropout_seed: seed }
+    }
+}
+
+/// Which keys each query row sees.
+#[derive(Debug, Clone, Copy)]
+enum AttnMask<'a> {
+    /// Row `i` of `L` sees keys `0 ..= i + (T − L)`: prefill, extension, training.
+    Causal,
+    /// An additive mask `[B or 1, 1, L, T]` (batched decoding over left-padded rows).
+    Additive(&'a Tensor),
+}
+
+/// The additive causal mask `[1, 1, L, T]` of rows that follow `T − L` earlier keys.
+fn causal_mask(l: usize, total: usize, device: &Device) -> Result<Tensor> {
+    let offset = total - l;
+    let m: Vec<f32> = (0..l).flat_map(|i| (0..total).map(move |j| if j > offset + i { f32::NEG_INFINITY } else { 0.0 })).collect();
+    Ok(Tensor::from_vec(m, (1, 1, l, total), device)?)
+}
+
+/// Softmax attention of `q` `[B, heads, L, d]` over `k`, `v` `[B, kv_heads, T, d]` (grouped
+/// query heads read their key/value head without copying it), with an optional additive mask
+/// `[B or 1, 1, L, T]`; scores and softmax in f32.
+fn attention_gqa(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64, mask: Option<&Tensor>, mode: Mode) -> Result<Tensor> {
+    const CHUNK: usize = 1024;
+    let (b, heads, l, d) = q.dims4()?;
+    let kv_heads = k.dim(1)?;
+    let rep = heads / kv_heads;
+    let rows = |q: &Tensor, mask: Option<&Tensor>| -> Result<Tensor> {
+        let c = q.dim(2)?;
+        let dtype = q.dtype();
+        let grouped = q.contiguous()?.reshape((b, kv_heads, rep * c, d))?;
+        let mut scores = (grouped.matmul(&k.t()?)? * scale)?.to_dtype(DType::F32)?;
+        if let Some(m) = mask {
+            let t = scores.dim(3)?;
+            scores = scores.reshape((b, kv_heads, rep, c, t))?.broadcast_add(&m.unsqueeze(1)?)?.reshape((b, kv_heads, rep * c, t))?;
+        }
+        let probs = if mode.train { candle_nn::ops::softmax(&scores, D::Minus1)? } else { candle_nn::ops::softmax_last_dim(&scores)? };
+        Ok(probs.to_dtype(dtype)?.matmul(v)?.reshape((b, heads, c, d))?)
+    };
+    // Query rows in chunks at inference: [heads, L, T] scores at once would take gigabytes over a
+    // long prompt, and rows are independent, so chunking changes no number.
+    if mode.train || l <= CHUNK {
+        return rows(q, mask);
+    }
+    let mut parts = Vec::with_capacity(l.div_ceil(CHUNK));
+    for start in (0..l).step_by(CHUNK) {
+        let len = CHUNK.min(l - start);
+        let m = mask.map(|m| m.narrow(2, start, len)).transpose()?;
+        parts.push(rows(&q.narrow(2, start, len)?, m.as_ref())?);
+    }
+    Ok(Tensor::cat(&parts, 2)?)
+}
+
 /// The decoder.
 struct Text {
     embed: Tensor,
@@ -443,8 +693,9 @@ impl Text {
         })
     }
 
-    /// cos and sin `[L, head_dim]` for positions `[3][L]`, the sections taken from t, h, w.
-    fn mrope(&self, pos: &[Vec<i64>], device: &Device) -> Result<(Tensor, Tensor)> {
+    /// cos and sin `[L, head_dim]` (as f32 values) for positions `[3][L]`, the sections taken from
+    /// t, h, w.
+    fn mrope_values(&self, pos: &[Vec<i64>], c: &mut Vec<f32>, s: &mut Vec<f32>) {
         let d = self.head_dim;
         let half = d / 2;
         let inv: Vec<f32> = (0..half).map(|i| (1.0 / self.theta.powf((2 * i) as f64 / d as f64)) as f32).collect();
@@ -455,7 +706,6 @@ impl Text {
             }
         }
         let l = pos[0].len();
-        let (mut c, mut s) = (Vec::with_capacity(l * d), Vec::with_capacity(l * d));
         // Each dimension reads its own axis's position, so the loop indexes `pos` by row.
         #[allow(clippy::needless_range_loop)]
         for i in 0..l {
@@ -465,58 +715,110 @@ impl Text {
                 s.push(angle.sin());
             }
         }
-        Ok((Tensor::from_vec(c, (l, d), device)?, Tensor::from_vec(s, (l, d), device)?))
     }
 
-    fn forward(&self, embeds: &Tensor, pos: &[Vec<i64>], cache: &mut Cache, all_logits: bool) -> Result<Tensor> {
+    /// cos and sin `[rows, L, head_dim]` for each row's positions `[3][L]` (all rows of one length).
+    fn mrope(&self, rows: &[&[Vec<i64>]], device: &Device) -> Result<(Tensor, Tensor)> {
+        let l = rows.first().map(|p| p[0].len()).unwrap_or(0);
+        let (mut c, mut s) = (Vec::new(), Vec::new());
+        for pos in rows {
+            self.mrope_values(pos, &mut c, &mut s);
+        }
+        let shape = (rows.len(), l, self.head_dim);
+        Ok((Tensor::from_vec(c, shape, device)?, Tensor::from_vec(s, shape, device)?))
+    }
+
+    /// The decoder over `x` `[B, L, hidden]` with rotary tables `[B, L, head_dim]`, the additive
+    /// attention mask `[B or 1, 1, L, T]` and the cached keys/values per layer (`[B, kv_heads,
+    /// T - L, d]`, updated); the final-normed hidden states `[B, L, hidden]`.
+    fn run(&self, mut x: Tensor, cos: &Tensor, sin: &Tensor, mask: AttnMask<'_>, kv: &mut [Option<(Tensor, Tensor)>], mode: Mode) -> Result<Tensor> {
+        let (b, l, _) = x.dims3()?;
+        let mut causal: Option<Tensor> = None;
+        let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
+        let scale = 1.0 / (self.head_dim as f64).sqrt();
+        for (li, layer) in self.layers.iter().enumerate() {
+            let h = layer.input_norm.forward(&x)?;
+            let q = layer.q.forward_mode(&h, mode)?.reshape((b, l, self.heads, self.head_dim))?.transpose(1, 2)?;
+            let k = layer.k.forward_mode(&h, mode)?.reshape((b, l, self.kv_heads, self.head_dim))?.transpose(1, 2)?;
+            let v = layer.v.forward_mode(&h, mode)?.reshape((b, l, self.kv_heads, self.head_dim))?.transpose(1, 2)?.contiguous()?;
+            let q = apply_rope(&q, &cos, &sin)?;
+            let k = apply_rope(&k, &cos, &sin)?.contiguous()?;
+            let (k, v) = match &kv[li] {
+                Some((pk, pv)) => (Tensor::cat(&[pk, &k], 2)?, Tensor::cat(&[pv, &v], 2)?),
+                None => (k, v),
+            };
+            kv[li] = Some(if mode.train { (k.clone(), v.clone()) } else { (k.detach(), v.detach()) });
+            let a = match mask {
+                AttnMask::Causal if super::attention::supported(&q) => super::attention::causal_attention(&q, &k, &v, scale)?,
+                AttnMask::Causal => {
+                    let total = k.dim(2)?;
+                    if causal.is_none() {
+                        causal = Some(causal_mask(l, total, x.device())?);
+                    }
+                    attention_gqa(&q, &k, &v, scale, causal.as_ref(), mode)?
+                }
+                AttnMask::Additive(m) => attention_gqa(&q, &k, &v, scale, Some(m), mode)?,
+            };
+            let a = a.transpose(1, 2)?.reshape((b, l, self.heads * self.head_dim))?;
+            x = (x + layer.o.forward_mode(&a, mode)?)?;
+            let h = layer.post_norm.forward(&x)?;
+            x = (x + layer.down.forward_mode(&(layer.gate.forward_mode(&h, mode)?.silu()? * layer.up.forward_mode(&h, mode)?)?, mode)?)?;
+        }
+        self.norm.forward(&x)
+    }
+
+    /// Logits `[rows, vocab]` in f32 of hidden states `[rows, hidden]`.
+    fn logits(&self, hidden: &Tensor) -> Result<Tensor> {
+        Ok(hidden.matmul(&self.lm_head)?.to_dtype(DType::F32)?)
+    }
+
+    /// One sequence's tokens `embeds` `[L, hidden]` after its cache.
+    fn forward(&self, embeds: &Tensor, pos: &[Vec<i64>], cache: &mut Cache, all_logits: bool, mode: Mode) -> Result<Tensor> {
         let device = embeds.device().clone();
         let l = embeds.dim(0)?;
-        let (cos, sin) = self.mrope(pos, &device)?;
-        let (cos, sin) = (cos.unsqueeze(0)?, sin.unsqueeze(0)?);
-        let offset = cache.len;
-        let total = offset + l;
-        let mask = if l > 1 {
-            let m: Vec<f32> = (0..l).flat_map(|i| (0..total).map(move |j| if j > offset + i { f32::NEG_INFINITY } else { 0.0 })).collect();
-            Some(Tensor::from_vec(m, (l, total), &device)?)
-        } else {
-            None
-        };
+        let (cos, sin) = self.mrope(&[pos], &device)?;
+        let total = cache.len + l;
         if cache.kv.len() < self.layers.len() {
             cache.kv.resize(self.layers.len(), None);
         }
-        let rep = self.heads / self.kv_heads;
-        let scale = 1.0 / (self.head_dim as f64).sqrt();
-        let mut x = embeds.clone();
-        for (li, layer) in self.layers.iter().enumerate() {
-            let h = layer.input_norm.forward(&x)?;
-            let q = layer.q.forward(&h)?.reshape((l, self.heads, self.head_dim))?.transpose(0, 1)?;
-            let k = layer.k.forward(&h)?.reshape((l, self.kv_heads, self.head_dim))?.transpose(0, 1)?;
-            let v = layer.v.forward(&h)?.reshape((l, self.kv_heads, self.head_dim))?.transpose(0, 1)?.contiguous()?;
-            let q = apply_rope(&q, &cos, &sin)?.contiguous()?;
-            let k = apply_rope(&k, &cos, &sin)?.contiguous()?;
-            let (k, v) = match &cache.kv[li] {
-                Some((pk, pv)) => (Tensor::cat(&[pk, &k], 1)?, Tensor::cat(&[pv, &v], 1)?),
-                None => (k, v),
-            };
-            cache.kv[li] = Some((k.clone(), v.clone()));
-            let expand = |t: &Tensor| -> Result<Tensor> {
-                if rep == 1 {
-                    return Ok(t.clone());
-                }
-                let (kh, tl, hd) = t.dims3()?;
-                Ok(t.unsqueeze(1)?.expand((kh, rep, tl, hd))?.reshape((kh * rep, tl, hd))?)
-            };
-            let a = attention(&q, &expand(&k)?.contiguous()?, &expand(&v)?.contiguous()?, scale, mask.as_ref())?;
-            let a = a.transpose(0, 1)?.reshape((l, self.heads * self.head_dim))?;
-            x = (x + layer.o.forward(&a)?)?;
-            let h = layer.post_norm.forward(&x)?;
-            x = (x + layer.down.forward(&(layer.gate.forward(&h)?.silu()? * layer.up.forward(&h)?)?)?)?;
-        }
+        let x = self.run(embeds.unsqueeze(0)?, &cos, &sin, AttnMask::Causal, &mut cache.kv, mode)?.squeeze(0)?;
         cache.len = total;
-        let x = self.norm.forward(&x)?;
         let x = if all_logits { x } else { x.narrow(0, l - 1, 1)? };
-        Ok(x.matmul(&self.lm_head)?.to_dtype(DType::F32)?)
+        self.logits(&x)
     }
+
+    /// One new token per row of `cache`; logits `[rows, vocab]`.
+    fn decode(&self, ids: &[u32], cache: &mut BatchCache, mode: Mode) -> Result<Tensor> {
+        let rows = cache.rows();
+        if ids.len() != rows {
+            return Err(LocalError::Input(format!("{} tokens for a batch of {rows}", ids.len())));
+        }
+        let device = self.embed.device().clone();
+        let embeds = self.embed.index_select(&Tensor::from_vec(ids.to_vec(), rows, &device)?, 0)?.unsqueeze(1)?;
+        let positions: Vec<Vec<Vec<i64>>> = cache.next_position.iter().map(|&p| vec![vec![p]; 3]).collect();
+        let refs: Vec<&[Vec<i64>]> = positions.iter().map(|p| p.as_slice()).collect();
+        let (cos, sin) = self.mrope(&refs, &device)?;
+        let total = cache.len + 1;
+        let mask: Vec<f32> = cache.pads.iter().flat_map(|&pad| (0..total).map(move |j| if j < pad { f32::NEG_INFINITY } else { 0.0 })).collect();
+        let mask = Tensor::from_vec(mask, (rows, 1, 1, total), &device)?;
+        let mut kv: Vec<Option<(Tensor, Tensor)>> = cache.kv.drain(..).map(Some).collect();
+        let x = self.run(embeds, &cos, &sin, AttnMask::Additive(&mask), &mut kv, mode)?.squeeze(1)?;
+        cache.kv = kv.into_iter().flatten().collect();
+        cache.len = total;
+        cache.next_position.iter_mut().for_each(|p| *p += 1);
+        self.logits(&x)
+    }
+}
+
+/// One sequence of a training batch: its token ids and images.
+#[derive(Debug, Clone, Copy)]
+pub struct SeqInput<'a> {
+    /// Token ids, image placeholders expanded.
+    pub ids: &'a [u32],
+    /// `[patches, patch_dim]`, when it has images.
+    pub pixel_values: Option<&'a Tensor>,
+    /// The images' grids.
+    pub grids: &'a [[usize; 3]],
 }
 
 /// A loaded Qwen2.5-VL.
@@ -526,6 +828,7 @@ pub struct QwenVl {
     vision: Vision,
     text: Text,
     device: Device,
+    dir: std::path::PathBuf,
 }
 
 impl std::fmt::Debug for QwenVl {
@@ -541,7 +844,7 @@ impl QwenVl {
         let json = std::fs::read_to_string(&cfg_path).map_err(|e| LocalError::Io(format!("{}: {e}", cfg_path.display())))?;
         let config = QwenVlConfig::parse(&json, &cfg_path.display().to_string())?;
         let w = Weights::load(dir, dtype, device)?;
-        Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone() })
+        Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone(), dir: dir.to_path_buf() })
     }
 
     /// The device it runs on.
@@ -549,44 +852,134 @@ impl QwenVl {
         &self.device
     }
 
+    /// The checkpoint directory it was loaded from.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The dtype of its frozen weights.
+    pub fn dtype(&self) -> DType {
+        self.text.embed.dtype()
+    }
+
     /// Image embeddings `[tokens, hidden]` for `pixel_values` `[patches, patch_dim]`.
     pub fn encode_images(&self, pixel_values: &Tensor, grids: &[[usize; 3]]) -> Result<Tensor> {
         self.vision.forward(pixel_values, grids)
     }
 
+    /// Token embeddings of `ids` `[L, hidden]`, image rows in the placeholders' places; the
+    /// vision tower is frozen, so its output carries no graph.
+    fn embed(&self, ids: &[u32], pixel_values: Option<&Tensor>, grids: &[[usize; 3]]) -> Result<Tensor> {
+        let id_t = Tensor::from_vec(ids.to_vec(), ids.len(), &self.device)?;
+        let embeds = self.text.embed.index_select(&id_t, 0)?;
+        let Some(pv) = pixel_values else { return Ok(embeds) };
+        let img = self.encode_images(pv, grids)?.to_dtype(embeds.dtype())?.detach();
+        let slots: Vec<usize> = ids.iter().enumerate().filter(|(_, &t)| t == self.config.image_token_id).map(|(i, _)| i).collect();
+        if slots.len() != img.dim(0)? {
+            return Err(LocalError::Input(format!("{} <|image_pad|> tokens for {} image embeddings", slots.len(), img.dim(0)?)));
+        }
+        // Scatter image rows into their placeholder positions: gather from [text; image].
+        let both = Tensor::cat(&[&embeds, &img], 0)?;
+        let mut gather: Vec<u32> = (0..ids.len() as u32).collect();
+        for (k, &s) in slots.iter().enumerate() {
+            gather[s] = (ids.len() + k) as u32;
+        }
+        Ok(both.index_select(&Tensor::from_vec(gather, ids.len(), &self.device)?, 0)?)
+    }
+
+    fn positions(&self, ids: &[u32], grids: &[[usize; 3]]) -> Result<(Vec<Vec<i64>>, i64)> {
+        rope_index(ids, grids, self.config.image_token_id, self.config.vision_start_token_id, self.config.vision.spatial_merge_size)
+    }
+
     /// Run the prompt `ids` (with its images) into a fresh cache; logits for every position when
     /// `all_logits`, else for the last one, `[rows, vocab]` in f32.
     pub fn prefill(&self, ids: &[u32], pixel_values: Option<&Tensor>, grids: &[[usize; 3]], cache: &mut Cache, all_logits: bool) -> Result<Tensor> {
-        let id_t = Tensor::from_vec(ids.to_vec(), ids.len(), &self.device)?;
-        let mut embeds = self.text.embed.index_select(&id_t, 0)?;
-        if let Some(pv) = pixel_values {
-            let img = self.encode_images(pv, grids)?.to_dtype(embeds.dtype())?;
-            let slots: Vec<usize> = ids.iter().enumerate().filter(|(_, &t)| t == self.config.image_token_id).map(|(i, _)| i).collect();
-            if slots.len() != img.dim(0)? {
-                return Err(LocalError::Input(format!("{} <|image_pad|> tokens for {} image embeddings", slots.len(), img.dim(0)?)));
-            }
-            // Scatter image rows into their placeholder positions: gather from [text; image].
-            let both = Tensor::cat(&[&embeds, &img], 0)?;
-            let mut gather: Vec<u32> = (0..ids.len() as u32).collect();
-            for (k, &s) in slots.iter().enumerate() {
-                gather[s] = (ids.len() + k) as u32;
-            }
-            embeds = both.index_select(&Tensor::from_vec(gather, ids.len(), &self.device)?, 0)?;
-        }
-        let (pos, delta) = rope_index(ids, grids, self.config.image_token_id, self.config.vision_start_token_id, self.config.vision.spatial_merge_size)?;
+        self.prefill_with(ids, pixel_values, grids, cache, all_logits, Mode::INFER)
+    }
+
+    /// [`QwenVl::prefill`] in a given [`Mode`].
+    pub fn prefill_with(
+        &self,
+        ids: &[u32],
+        pixel_values: Option<&Tensor>,
+        grids: &[[usize; 3]],
+        cache: &mut Cache,
+        all_logits: bool,
+        mode: Mode,
+    ) -> Result<Tensor> {
+        let embeds = self.embed(ids, pixel_values, grids)?;
+        let (pos, delta) = self.positions(ids, grids)?;
         *cache = Cache::default();
         cache.rope_delta = delta;
-        self.text.forward(&embeds, &pos, cache, all_logits)
+        self.text.forward(&embeds, &pos, cache, all_logits, mode)
     }
 
     /// Feed more tokens after the cached ones (decoding, or a continuation to score); logits as
     /// in [`QwenVl::prefill`].
     pub fn extend(&self, ids: &[u32], cache: &mut Cache, all_logits: bool) -> Result<Tensor> {
+        self.extend_with(ids, cache, all_logits, Mode::INFER)
+    }
+
+    /// [`QwenVl::extend`] in a given [`Mode`].
+    pub fn extend_with(&self, ids: &[u32], cache: &mut Cache, all_logits: bool, mode: Mode) -> Result<Tensor> {
         let id_t = Tensor::from_vec(ids.to_vec(), ids.len(), &self.device)?;
         let embeds = self.text.embed.index_select(&id_t, 0)?;
         let start = cache.len as i64 + cache.rope_delta;
         let p: Vec<i64> = (0..ids.len() as i64).map(|i| start + i).collect();
-        self.text.forward(&embeds, &[p.clone(), p.clone(), p], cache, all_logits)
+        self.text.forward(&embeds, &[p.clone(), p.clone(), p], cache, all_logits, mode)
+    }
+
+    /// One token per row of a batch of caches; logits `[rows, vocab]` in f32.
+    pub fn decode_batch(&self, ids: &[u32], cache: &mut BatchCache, mode: Mode) -> Result<Tensor> {
+        self.text.decode(ids, cache, mode)
+    }
+
+    /// Teacher-forced logits of a batch: for sequence `i`, the next-token logits after each
+    /// position in `positions[i]`, all rows concatenated `[Σ positions, vocab]` in f32. The
+    /// sequences run together, right-padded (a causal mask keeps padding out of every real
+    /// token's attention); only the rows asked for reach the vocabulary projection.
+    pub fn logits_at(&self, seqs: &[SeqInput<'_>], positions: &[Vec<usize>], mode: Mode) -> Result<Tensor> {
+        if seqs.len() != positions.len() || seqs.is_empty() {
+            return Err(LocalError::Input(format!("{} sequences and {} position lists", seqs.len(), positions.len())));
+        }
+        let l = seqs.iter().map(|s| s.ids.len()).max().unwrap_or(0);
+        let hidden = self.config.text.hidden_size;
+        let mut embeds = Vec::with_capacity(seqs.len());
+        let mut rope = Vec::with_capacity(seqs.len());
+        let mut rows = Vec::new();
+        for (b, (s, wanted)) in seqs.iter().zip(positions).enumerate() {
+            let n = s.ids.len();
+            if let Some(&p) = wanted.iter().find(|&&p| p >= n) {
+                return Err(LocalError::Input(format!("position {p} past a sequence of {n} tokens")));
+            }
+            let e = self.embed(s.ids, s.pixel_values, s.grids)?;
+            embeds.push(if n < l { Tensor::cat(&[&e, &Tensor::zeros((l - n, hidden), e.dtype(), &self.device)?], 0)? } else { e });
+            let (mut pos, _) = self.positions(s.ids, s.grids)?;
+            for p in pos.iter_mut() {
+                p.resize(l, 0);
+            }
+            rope.push(pos);
+            rows.extend(wanted.iter().map(|&p| (b * l + p) as u32));
+        }
+        let refs: Vec<&[Vec<i64>]> = rope.iter().map(|p| p.as_slice()).collect();
+        let (cos, sin) = self.text.mrope(&refs, &self.device)?;
+        let mut kv = vec![None; self.text.layers.len()];
+        let x = self.text.run(Tensor::stack(&embeds, 0)?, &cos, &sin, AttnMask::Causal, &mut kv, mode)?;
+        let n_rows = rows.len();
+        let picked = x.reshape((seqs.len() * l, hidden))?.index_select(&Tensor::from_vec(rows, n_rows, &self.device)?, 0)?;
+        self.text.logits(&picked)
+    }
+
+    /// The decoder's adaptable projections as `(PEFT module path, layer)`, e.g.
+    /// `model.layers.0.self_attn.q_proj`.
+    pub(crate) fn projections_mut(&mut self) -> Vec<(String, &mut Linear)> {
+        let mut out = Vec::new();
+        for (i, layer) in self.text.layers.iter_mut().enumerate() {
+            for (name, lin) in layer.projections_mut() {
+                out.push((format!("model.layers.{i}.{name}"), lin));
+            }
+        }
+        out
     }
 }
 

@@ -1,0 +1,183 @@
+//! `precritic train sft | grpo | merge` end to end on the tiny fixture model and a small
+//! synthesized corpus: the run directory's files, a killed SFT run resuming to the byte-identical
+//! adapter of an uninterrupted one (without duplicated metrics), GRPO from the merged SFT
+//! checkpoint, the results used as critics by `bench run` and `run` (`local:OUT`, an adapter
+//! directory, and `local:BASE(adapter=DIR)`), and bad input.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod util;
+
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use util::{read_json, Sandbox};
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("critics/tests/data/qwen25vl_tiny")
+}
+
+fn lines(p: &Path) -> Vec<Value> {
+    std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// Small and fast: 1 sample per step, 64 image tokens, short validation.
+fn sft_args<'a>(fixture: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "-q",
+        "train",
+        "sft",
+        "--model",
+        fixture,
+        "--data",
+        "data",
+        "--out",
+        out,
+        "--max-steps",
+        "4",
+        "--save-every",
+        "2",
+        "--grad-accum",
+        "1",
+        "--max-samples",
+        "12",
+        "--lr",
+        "0.01",
+        "--max-pixels",
+        "50176",
+        "--eval-samples",
+        "2",
+        "--eval-max-new-tokens",
+        "4",
+        "--json",
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn sft_resumes_after_a_kill_then_grpo_and_the_critics_run() {
+    let sb = Sandbox::new();
+    sb.run(&["-q", "synth", "--out", "data", "--sim-seeds", "1"]).expect_code(0);
+    let fx = fixture().display().to_string();
+
+    // Uninterrupted.
+    let ran = sb.run(&sft_args(&fx, "a", &[])).expect_code(0);
+    let summary: Value = serde_json::from_str(&ran.stdout).unwrap();
+    assert_eq!(summary["summary"]["steps"], 4, "{summary}");
+    for f in [
+        "adapter_model.safetensors",
+        "adapter_config.json",
+        "precritic.json",
+        "merged/model.safetensors",
+        "merged/tokenizer.json",
+        "plots/loss.png",
+        "train.json",
+    ] {
+        assert!(sb.path("a").join(f).is_file(), "a/{f} missing");
+    }
+    let png = std::fs::read(sb.path("a/plots/loss.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    let metrics = lines(&sb.path("a/metrics.jsonl"));
+    let steps: Vec<u64> = metrics.iter().filter(|m| m["kind"] == "train").map(|m| m["step"].as_u64().unwrap()).collect();
+    assert_eq!(steps, vec![1, 2, 3, 4]);
+    assert!(metrics.iter().filter(|m| m["kind"] == "train").all(|m| m["loss"].as_f64().unwrap().is_finite() && m["tokens_per_second"].as_f64().unwrap() > 0.0));
+    assert_eq!(metrics.iter().filter(|m| m["kind"] == "eval").count(), 2, "validation before and after");
+    let config = read_json(&sb.path("a/adapter_config.json"));
+    assert_eq!(config["peft_type"], "LORA");
+    assert_eq!(config["r"], 8);
+
+    // Killed right after its step-2 checkpoint, then resumed: the same adapter, byte for byte.
+    let crashed = sb.run(&sft_args(&fx, "b", &["--crash-after-step", "2"]));
+    assert_ne!(crashed.code, 0, "the crash hook aborts the process");
+    assert!(sb.path("b/checkpoints/step-000002/state.json").is_file());
+    assert!(!sb.path("b/adapter_model.safetensors").exists(), "a killed run has no final adapter");
+    let resumed = sb.run(&sft_args(&fx, "b", &[])).expect_code(0);
+    let s: Value = serde_json::from_str(&resumed.stdout).unwrap();
+    assert_eq!(s["summary"]["resumed_from"], 2, "{s}");
+    let same = std::fs::read(sb.path("a/adapter_model.safetensors")).unwrap() == std::fs::read(sb.path("b/adapter_model.safetensors")).unwrap();
+    assert!(same, "the resumed run's adapter differs from the uninterrupted run's");
+    let steps: Vec<u64> = lines(&sb.path("b/metrics.jsonl")).iter().filter(|m| m["kind"] == "train").map(|m| m["step"].as_u64().unwrap()).collect();
+    assert_eq!(steps, vec![1, 2, 3, 4], "no step logged twice or lost");
+
+    // Other settings on the same directory are refused, naming its train.json.
+    let other = sb.run(&sft_args(&fx, "a", &["--lora-r", "4"]));
+    assert_ne!(other.code, 0);
+    assert!(other.stderr.contains("train.json"), "{}", other.stderr);
+
+    // GRPO from the merged SFT checkpoint.
+    let ran = sb
+        .run(&[
+            "-q",
+            "train",
+            "grpo",
+            "--model",
+            "a/merged",
+            "--data",
+            "data",
+            "--out",
+            "g",
+            "--steps",
+            "2",
+            "--group-size",
+            "4",
+            "--prompts-per-step",
+            "1",
+            "--max-new-tokens",
+            "12",
+            "--json",
+        ])
+        .expect_code(0);
+    let g: Value = serde_json::from_str(&ran.stdout).unwrap();
+    assert_eq!(g["summary"]["steps"], 2, "{g}");
+    let m = lines(&sb.path("g/metrics.jsonl"));
+    assert_eq!(m.len(), 2);
+    for r in &m {
+        for k in ["reward", "accuracy", "format", "consistency", "kl", "clip_fraction", "response_length", "grad_norm"] {
+            assert!(r[k].as_f64().is_some_and(f64::is_finite), "{k} in {r}");
+        }
+        assert!(r["response_length"].as_f64().unwrap() <= 12.0);
+    }
+    assert!(sb.path("g/merged/model.safetensors").is_file() && sb.path("g/plots/reward.png").is_file());
+
+    // The trained critics in bench run and run: the run directory, the merged checkpoint, and
+    // the adapter on an explicitly named base.
+    let bench = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/sim");
+    std::fs::create_dir_all(sb.path("bench")).unwrap();
+    for file in ["mobile.jsonl", "desktop.jsonl", "web.jsonl"] {
+        let text = std::fs::read_to_string(bench.join(file)).unwrap();
+        let line = text.lines().next().unwrap();
+        let row: Value = serde_json::from_str(line).unwrap();
+        let img = row["image"].as_str().unwrap();
+        std::fs::create_dir_all(sb.path("bench").join(img).parent().unwrap()).unwrap();
+        std::fs::copy(bench.join(img), sb.path("bench").join(img)).unwrap();
+        std::fs::write(sb.path("bench").join(file), format!("{line}\n")).unwrap();
+    }
+    let critics = format!("local:a(max_new_tokens=4),local:g/merged(max_new_tokens=4),local:{fx}(adapter=g,max_new_tokens=4,max_pixels=50176)");
+    let ran = sb.run(&["-q", "bench", "run", "--data", "bench", "--critics", &critics, "--out", "o", "--json"]).expect_code(0);
+    let v: Value = serde_json::from_str(&ran.stdout).unwrap();
+    for r in v["runs"].as_array().unwrap() {
+        assert_eq!(r["judged"], 3, "{r}");
+    }
+    sb.run(&["-q", "run", "--tasks", "contacts.add", "--seeds", "1", "--max-steps", "2", "--critics", "none,local:g(max_new_tokens=4)", "--run-dir", "r"])
+        .expect_code(0);
+    let report = read_json(&sb.path("r/report.json"));
+    assert_eq!(report["groups"].as_array().unwrap().len(), 2);
+
+    // train merge writes a checkpoint local: loads.
+    sb.run(&["-q", "train", "merge", "--adapter", "g", "--out", "m2"]).expect_code(0);
+    assert!(sb.path("m2/model.safetensors").is_file() && sb.path("m2/precritic.json").is_file());
+}
+
+#[test]
+fn bad_training_input_is_named() {
+    let sb = Sandbox::new();
+    std::fs::write(sb.path("bad.jsonl"), "{\"conversations\": [{\"from\": \"human\", \"value\": \"hi\"}, {\"from\": \"gpt\", \"value\": \"ok\"}]}\n{\"conversations\": [{\"from\": \"robot\", \"value\": \"x\"}]}\n").unwrap();
+    let fx = fixture().display().to_string();
+    let ran = sb.run(&["-q", "train", "sft", "--model", &fx, "--data", "bad.jsonl", "--out", "o"]);
+    assert_ne!(ran.code, 0);
+    assert!(ran.stderr.contains("bad.jsonl:2") && ran.stderr.contains("conversations[0].from"), "{}", ran.stderr);
+    let missing = sb.run(&["-q", "train", "grpo", "--model", "nowhere", "--out", "g"]);
+    assert_ne!(missing.code, 0);
+    assert!(missing.stderr.contains("nowhere"), "{}", missing.stderr);
+}

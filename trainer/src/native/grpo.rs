@@ -1,0 +1,372 @@
+//! CP-GRPO on the local Qwen2.5-VL, as EasyR1 runs it at small scale: per step, sample a group
+//! of responses for each of a few prompts from the current policy (batched generation: every
+//! sample of every prompt decoded in one batch), score them with the CP-GRPO reward
+//! ([`crate::reward`]), normalise within each group, and update fresh LoRA adapters with the
+//! dual-clip ratio loss plus `kl_coef ·` low-var-KL to the reference — the starting (SFT)
+//! checkpoint, which is the same model with its adapters switched off, so no second copy is held.
+//! Token-mean aggregation over the step's response tokens, micro-batches scaled as EasyR1 scales
+//! them. One update per rollout (EasyR1's `ppo_epochs` 1 with one mini-batch), so the old policy's
+//! log-probabilities are the current ones, detached.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use candle_core::{Device, Tensor};
+use critics::local::lora::{AdapterFiles, Init, LoraConfig};
+use critics::local::model::{Mode, SeqInput};
+use critics::local::{BatchOptions, LocalModel, Prompt, Sampling};
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::algos::{grpo_advantages, kl_penalty, policy_loss, token_mean_part, Clip, KlEstimator};
+use super::data::{self, ChatRecord};
+use super::metrics::MetricsLog;
+use super::optim::{clip_grad_norm, AdamW, AdamWConfig};
+use super::sft::{dtype_of, save_checkpoint, settings_guard};
+use super::{accumulate, target_logprobs, Progress, TrainError};
+use crate::reward::{score, PolarityJudge, Weights};
+
+/// GRPO settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GrpoConfig {
+    /// LoRA rank of the fresh adapters.
+    pub lora_r: usize,
+    /// LoRA alpha.
+    pub lora_alpha: f64,
+    /// Target projections.
+    pub lora_targets: Vec<String>,
+    /// Learning rate (constant).
+    pub learning_rate: f64,
+    /// Optimizer steps (one rollout each).
+    pub steps: u64,
+    /// Prompts per rollout.
+    pub prompts_per_step: usize,
+    /// Responses per prompt (the paper: 16).
+    pub group_size: usize,
+    /// Rollout temperature.
+    pub temperature: f64,
+    /// Rollout nucleus mass.
+    pub top_p: f64,
+    /// Longest response.
+    pub max_new_tokens: usize,
+    /// Ratio clip.
+    pub clip_low: f64,
+    /// Ratio clip.
+    pub clip_high: f64,
+    /// Dual clip.
+    pub clip_dual: f64,
+    /// KL coefficient (the paper: 3e-5).
+    pub kl_coef: f64,
+    /// KL estimator.
+    pub kl_estimator: String,
+    /// Sequences per forward/backward pass.
+    pub micro_batch: usize,
+    /// Global gradient-norm bound.
+    pub max_grad_norm: f64,
+    /// Reward weights.
+    pub weights: (f64, f64, f64),
+    /// Prompt order, adapter initialisation, sampling.
+    pub seed: u64,
+    /// Checkpoint every this many steps (0: only at the end).
+    pub save_every: u64,
+    /// Image bounds.
+    pub min_pixels: u64,
+    /// Image bounds.
+    pub max_pixels: u64,
+    /// Frozen weights' dtype.
+    pub dtype: String,
+}
+
+impl Default for GrpoConfig {
+    /// The paper's group of 16, KL 3e-5 and reward weights; EasyR1's clips (0.2 / 0.3 / 3.0),
+    /// low-var-KL, rollout temperature 1.0 and clip norm 1.0.
+    fn default() -> Self {
+        let lora = LoraConfig::default();
+        GrpoConfig {
+            lora_r: lora.r,
+            lora_alpha: lora.alpha,
+            lora_targets: lora.target_modules,
+            learning_rate: 1e-5,
+            steps: 20,
+            prompts_per_step: 2,
+            group_size: 16,
+            temperature: 1.0,
+            top_p: 1.0,
+            max_new_tokens: 512,
+            clip_low: 0.2,
+            clip_high: 0.3,
+            clip_dual: 3.0,
+            kl_coef: 3e-5,
+            kl_estimator: "low_var_kl".into(),
+            micro_batch: 4,
+            max_grad_norm: 1.0,
+            weights: (0.9, 0.05, 0.05),
+            seed: 0,
+            save_every: 10,
+            min_pixels: 3136,
+            max_pixels: 2_007_040,
+            dtype: "f32".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct RunSettings {
+    kind: String,
+    model: PathBuf,
+    train: PathBuf,
+    judge: Option<String>,
+    config: GrpoConfig,
+}
+
+/// Everything `run_grpo` needs.
+pub struct GrpoJob<'a> {
+    /// The starting checkpoint (the merged SFT model): policy and reference.
+    pub model: PathBuf,
+    /// Prompts with labels (the SFT data's format; the answer's verdict is the label).
+    pub train: PathBuf,
+    /// Run directory.
+    pub out: PathBuf,
+    /// Settings.
+    pub config: GrpoConfig,
+    /// Where to run.
+    pub device: Device,
+    /// Breaks consistency ties (`None`: a tie earns 0).
+    pub judge: Option<(&'a dyn PolarityJudge, String)>,
+    /// Progress display.
+    pub progress: &'a dyn Progress,
+    /// Font for the plots.
+    pub font: &'static [u8],
+}
+
+impl std::fmt::Debug for GrpoJob<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GrpoJob")
+            .field("model", &self.model)
+            .field("train", &self.train)
+            .field("out", &self.out)
+            .field("config", &self.config)
+            .finish_non_exhaustive()
+    }
+}
+
+/// One step's logged figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepStats {
+    /// 1-based step.
+    pub step: u64,
+    /// Mean overall reward.
+    pub reward: f64,
+    /// Mean accuracy component.
+    pub accuracy: f64,
+    /// Mean format component.
+    pub format: f64,
+    /// Mean consistency component.
+    pub consistency: f64,
+    /// Token-mean KL to the reference.
+    pub kl: f64,
+    /// Share of tokens whose clipped term was taken.
+    pub clip_fraction: f64,
+    /// Mean response length in tokens.
+    pub response_length: f64,
+    /// Token-mean policy loss.
+    pub pg_loss: f64,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Groups whose rewards all tied (no signal).
+    pub flat_groups: usize,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct GrpoSummary {
+    /// The run directory (adapter on top, `merged/`).
+    pub out: PathBuf,
+    /// The merged checkpoint.
+    pub merged: PathBuf,
+    /// Steps in all.
+    pub steps: u64,
+    /// Steps already done before this invocation.
+    pub resumed_from: u64,
+    /// Mean reward over the first and the last quarter of the run's steps.
+    pub reward_first_quarter: f64,
+    /// Mean reward over the first and the last quarter of the run's steps.
+    pub reward_last_quarter: f64,
+    /// Seconds this invocation took.
+    pub seconds: f64,
+}
+
+struct LabelledPrompt {
+    record: ChatRecord,
+    label: bool,
+}
+
+fn io(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io(format!("{}: {e}", path.display()))
+}
+
+fn prompt_of(model: &LocalModel, rec: &ChatRecord) -> Result<Prompt, TrainError> {
+    let (Some((_, user)), [image]) = (rec.turns.first(), rec.images.as_slice()) else {
+        return Err(TrainError::Data(format!("{}: GRPO prompts are single-image critic samples", rec.origin)));
+    };
+    let user = user.strip_prefix("<image>").ok_or_else(|| TrainError::Data(format!("{}: the user turn does not start with <image>", rec.origin)))?;
+    let bytes = std::fs::read(image).map_err(|e| io(image, e))?;
+    Ok(model.prompt(rec.system.as_deref().unwrap_or(crate::sft::DEFAULT_SYSTEM), user, Some(&bytes), "")?)
+}
+
+/// Train (or resume) a CP-GRPO run.
+pub fn run_grpo(job: &GrpoJob<'_>) -> Result<GrpoSummary, TrainError> {
+    let cfg = &job.config;
+    if cfg.group_size < 2 {
+        return Err(TrainError::Usage("--group-size must be at least 2: advantages compare responses within a group".into()));
+    }
+    if cfg.micro_batch == 0 || cfg.prompts_per_step == 0 {
+        return Err(TrainError::Usage("--micro-batch and --prompts-per-step must be at least 1".into()));
+    }
+    let estimator: KlEstimator = cfg.kl_estimator.parse().map_err(|e| TrainError::Usage(format!("--kl-estimator {e}")))?;
+    let settings = RunSettings {
+        kind: "grpo".into(),
+        model: job.model.clone(),
+        train: job.train.clone(),
+        judge: job.judge.as_ref().map(|j| j.1.clone()),
+        config: cfg.clone(),
+    };
+    settings_guard(&job.out, &settings)?;
+    let mut local = LocalModel::load(&job.model, dtype_of(&cfg.dtype)?, &job.device)?;
+    local.min_pixels = cfg.min_pixels;
+    local.max_pixels = cfg.max_pixels;
+    let lora = LoraConfig { r: cfg.lora_r, alpha: cfg.lora_alpha, dropout: 0.0, target_modules: cfg.lora_targets.clone(), use_rslora: false };
+    let adapters = local.model.attach_lora(&lora, Init::Fresh(cfg.seed))?;
+    let model = Arc::new(local);
+    let prompts: Vec<LabelledPrompt> = data::read_sharegpt(&job.train)?
+        .into_iter()
+        .filter(|r| r.turns.len() == 2 && r.images.len() == 1)
+        .filter_map(|r| r.label().map(|label| LabelledPrompt { record: r, label }))
+        .collect();
+    if prompts.is_empty() {
+        return Err(TrainError::Data(format!("{}: no single-turn critic samples whose answer ends in a verdict", job.train.display())));
+    }
+    let vars = adapters.vars();
+    let mut opt = AdamW::new(vars.clone(), AdamWConfig::default())?;
+    let mut start = 0;
+    if let Some((step, dir)) = super::sft::latest_checkpoint_pub(&job.out) {
+        adapters.load_values(&AdapterFiles::read(&dir)?)?;
+        opt.load(&dir.join("optimizer.safetensors"))?;
+        start = step;
+        job.progress.note(&format!("resuming {} from its checkpoint at step {step}", job.out.display()));
+    }
+    let log = MetricsLog::open(&job.out, start)?;
+    let clip = Clip { low: cfg.clip_low, high: cfg.clip_high, dual: cfg.clip_dual };
+    let weights = Weights { accuracy: cfg.weights.0, format: cfg.weights.1, consistency: cfg.weights.2 };
+    let mut order: Vec<usize> = (0..prompts.len()).collect();
+    harness::rng::Rng::from_parts(&["grpo-order", &cfg.seed.to_string()]).shuffle(&mut order);
+    job.progress.begin("grpo steps", cfg.steps);
+    job.progress.update(start, "");
+    let started = Instant::now();
+    for step in start..cfg.steps {
+        let picked: Vec<&LabelledPrompt> =
+            (0..cfg.prompts_per_step).map(|k| &prompts[order[(step as usize * cfg.prompts_per_step + k) % order.len()]]).collect();
+        let built: Vec<Prompt> = picked.iter().map(|p| prompt_of(&model, &p.record)).collect::<Result<_, _>>()?;
+        let refs: Vec<&Prompt> = built.iter().collect();
+        let rows = refs.len() * cfg.group_size;
+        let seeds: Vec<u64> =
+            (0..rows).map(|r| harness::rng::derive_seed(&["grpo-sample", &cfg.seed.to_string(), &step.to_string(), &r.to_string()])).collect();
+        let sampling = Sampling { temperature: cfg.temperature, top_p: cfg.top_p, max_new_tokens: cfg.max_new_tokens, seed: 0 };
+        let generated = model.generate_batch(&refs, cfg.group_size, &sampling, &seeds, BatchOptions::default())?;
+        let texts: Vec<String> = generated.iter().map(|g| model.decode(&g.ids)).collect::<Result<_, _>>()?;
+        let labels: Vec<bool> = (0..rows).map(|r| picked[r / cfg.group_size].label).collect();
+        let text_refs: Vec<&str> = texts.iter().map(String::as_str).collect();
+        let rewards = score(&text_refs, &labels, weights, job.judge.as_ref().map(|j| j.0));
+        let overall: Vec<f64> = rewards.iter().map(|r| r.overall).collect();
+        let groups: Vec<usize> = (0..rows).map(|r| r / cfg.group_size).collect();
+        let adv = grpo_advantages(&overall, &groups, 1e-6);
+        let flat_groups = (0..refs.len()).filter(|&g| overall[g * cfg.group_size..(g + 1) * cfg.group_size].windows(2).all(|w| w[0] == w[1])).count();
+        let total_tokens: usize = generated.iter().map(|g| g.ids.len()).sum();
+        let mut grads: Vec<Option<Tensor>> = vec![None; vars.len()];
+        let (mut pg_sum, mut kl_sum, mut clip_sum) = (0.0, 0.0, 0.0);
+        let row_ids: Vec<usize> = (0..rows).filter(|&r| !generated[r].ids.is_empty()).collect();
+        for chunk in row_ids.chunks(cfg.micro_batch) {
+            let sequences: Vec<Vec<u32>> = chunk.iter().map(|&r| [built[r / cfg.group_size].ids.as_slice(), generated[r].ids.as_slice()].concat()).collect();
+            let seqs: Vec<SeqInput<'_>> = chunk
+                .iter()
+                .zip(&sequences)
+                .map(|(&r, ids)| {
+                    let p = &built[r / cfg.group_size];
+                    SeqInput { ids, pixel_values: p.pixel_values.as_ref(), grids: &p.grids }
+                })
+                .collect();
+            let positions: Vec<Vec<usize>> = chunk
+                .iter()
+                .map(|&r| {
+                    let start = built[r / cfg.group_size].ids.len() - 1;
+                    (start..start + generated[r].ids.len()).collect()
+                })
+                .collect();
+            let targets: Vec<u32> = chunk.iter().flat_map(|&r| generated[r].ids.iter().copied()).collect();
+            let token_adv: Vec<f32> = chunk.iter().flat_map(|&r| std::iter::repeat_n(adv[r] as f32, generated[r].ids.len())).collect();
+            let n = targets.len();
+            let ref_logp = target_logprobs(&model.model.logits_at(&seqs, &positions, Mode::BASE)?, &targets, cfg.temperature)?.detach();
+            let logp = target_logprobs(&model.model.logits_at(&seqs, &positions, Mode::train(0))?, &targets, cfg.temperature)?;
+            let adv_t = Tensor::from_vec(token_adv, n, &job.device)?;
+            let (pg, clipped) = policy_loss(&logp, &logp.detach(), &adv_t, clip)?;
+            let kl = kl_penalty(&logp, &ref_logp, estimator)?;
+            let pg_part = token_mean_part(&pg, total_tokens)?;
+            let kl_part = token_mean_part(&kl, total_tokens)?;
+            let loss = (&pg_part + (&kl_part * cfg.kl_coef)?)?;
+            pg_sum += pg_part.to_scalar::<f32>()? as f64;
+            kl_sum += kl_part.to_scalar::<f32>()? as f64;
+            clip_sum += clipped.sum_all()?.to_scalar::<f32>()? as f64;
+            accumulate(&mut grads, &vars, &loss.backward()?)?;
+        }
+        let grad_norm = clip_grad_norm(&mut grads, cfg.max_grad_norm)?;
+        opt.step(&grads, cfg.learning_rate)?;
+        let mean = |f: &dyn Fn(&crate::reward::Reward) -> f64| rewards.iter().map(f).sum::<f64>() / rows.max(1) as f64;
+        let stats = StepStats {
+            step: step + 1,
+            reward: mean(&|r| r.overall),
+            accuracy: mean(&|r| r.accuracy),
+            format: mean(&|r| r.format),
+            consistency: mean(&|r| r.consistency),
+            kl: kl_sum,
+            clip_fraction: clip_sum / total_tokens.max(1) as f64,
+            response_length: total_tokens as f64 / rows.max(1) as f64,
+            pg_loss: pg_sum,
+            grad_norm,
+            flat_groups,
+        };
+        let mut record = serde_json::to_value(&stats).map_err(|e| TrainError::Usage(e.to_string()))?;
+        record["kind"] = json!("train");
+        log.write(&record)?;
+        job.progress.update(step + 1, &format!("reward {:.3} · kl {:.2e} · len {:.0}", stats.reward, stats.kl, stats.response_length));
+        let done = step + 1;
+        if cfg.save_every > 0 && done % cfg.save_every == 0 && done < cfg.steps {
+            save_checkpoint(&job.out, done, &adapters, &opt, &job.model, json!({}))?;
+        }
+    }
+    job.progress.end();
+    if start < cfg.steps {
+        save_checkpoint(&job.out, cfg.steps, &adapters, &opt, &job.model, json!({}))?;
+    }
+    let model_abs = std::fs::canonicalize(&job.model).map_err(|e| io(&job.model, e))?;
+    adapters.save(&job.out, &model_abs.display().to_string())?;
+    model.write_settings(&job.out)?;
+    let merged = job.out.join("merged");
+    critics::local::lora::merge_into_checkpoint(&job.model, &AdapterFiles::read(&job.out)?, &merged)?;
+    model.write_settings(&merged)?;
+    log.plot(&job.out, "reward", "reward", &[("train", "reward"), ("train", "accuracy"), ("train", "format"), ("train", "consistency")], job.font)?;
+    log.plot(&job.out, "kl", "KL to the reference", &[("train", "kl")], job.font)?;
+    log.plot(&job.out, "response_length", "response length (tokens)", &[("train", "response_length")], job.font)?;
+    let rewards: Vec<f64> = log.read()?.iter().filter_map(|r| r.get("reward").and_then(|x| x.as_f64())).collect();
+    let q = (rewards.len() / 4).max(1);
+    let avg = |xs: &[f64]| if xs.is_empty() { 0.0 } else { xs.iter().sum::<f64>() / xs.len() as f64 };
+    Ok(GrpoSummary {
+        out: job.out.clone(),
+        merged,
+        steps: cfg.steps,
+        resumed_from: start,
+        reward_first_quarter: avg(&rewards[..q.min(rewards.len())]),
+        reward_last_quarter: avg(&rewards[rewards.len().saturating_sub(q)..]),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
