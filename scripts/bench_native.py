@@ -39,7 +39,7 @@ def build_realistic(out):
         max_position_embeddings=32768,
         rms_norm_eps=1e-6,
         rope_theta=1000000.0,
-        rope_scaling={"type": "mrope", "mrope_section": [16, 24, 24]},
+        rope_scaling={"type": "mrope", "mrope_section": [8, 12, 12]},  # head_dim 64
         tie_word_embeddings=True,
         bos_token_id=tiny_cfg["bos_token_id"],
         eos_token_id=tiny_cfg["eos_token_id"],
