@@ -201,7 +201,6 @@ impl CustomOp3 for CausalAttention {
             candle_core::bail!("fused attention: v {:?} differs from k {:?}", l3.shape(), l2.shape());
         }
         let out = forward(contiguous(s1, l1)?, contiguous(s2, l2)?, contiguous(s3, l3)?, dims, self.scale);
-        let _ = dims.b;
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 

@@ -24,16 +24,22 @@ impl Default for Clip {
     }
 }
 
+/// Response indices per group id.
+fn group_members(group: &[usize]) -> std::collections::BTreeMap<usize, Vec<usize>> {
+    let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    for (i, &g) in group.iter().enumerate() {
+        members.entry(g).or_default().push(i);
+    }
+    members
+}
+
 /// GRPO's outcome advantage per response: `(score − mean) / (std + eps)` over its group, the
 /// standard deviation unbiased (N − 1) as `torch.std`; a group of one has mean 0 and std 1, as in
 /// verl. `group[i]` names response `i`'s prompt. Computed in f32, as verl computes it on f32
 /// rewards: a group of equal rewards then gets verl's tiny rounding differences amplified by
 /// `1/eps` (up to ~0.06), not exact zeros — kept so a run matches verl's numbers.
 pub fn grpo_advantages(scores: &[f64], group: &[usize], eps: f64) -> Vec<f64> {
-    let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-    for (i, &g) in group.iter().enumerate() {
-        members.entry(g).or_default().push(i);
-    }
+    let members = group_members(group);
     let s: Vec<f32> = scores.iter().map(|&x| x as f32).collect();
     let mut out = vec![0.0; scores.len()];
     for idx in members.values() {
@@ -54,10 +60,7 @@ pub fn grpo_advantages(scores: &[f64], group: &[usize], eps: f64) -> Vec<f64> {
 
 /// [`grpo_advantages`] in exact (f64) arithmetic: equal rewards give exactly zero.
 pub fn grpo_advantages_exact(scores: &[f64], group: &[usize], eps: f64) -> Vec<f64> {
-    let mut members: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-    for (i, &g) in group.iter().enumerate() {
-        members.entry(g).or_default().push(i);
-    }
+    let members = group_members(group);
     let mut out = vec![0.0; scores.len()];
     for idx in members.values() {
         let (mean, std) = if idx.len() == 1 {
