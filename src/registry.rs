@@ -180,6 +180,21 @@ pub(crate) fn critic(spec: &Spec, backends: &Backends) -> Result<Arc<dyn Critic>
     }
 }
 
+pub(crate) fn outcome_critic(spec: &Spec, backends: &Backends) -> Result<Arc<dyn harness::OutcomeCritic>> {
+    match critics::outcome::build(spec, backends) {
+        Some(r) => Ok(Arc::from(r?)),
+        None => {
+            let known =
+                ["self-report".to_string(), "local".to_string()].into_iter().chain(critics::api::KINDS.iter().map(|k| k.0.to_string())).collect::<Vec<_>>();
+            Err(anyhow!("unknown outcome critic `{}`{}; known: {}", spec.name, did_you_mean(&spec.name, &known), known.join(", ")))
+        }
+    }
+}
+
+pub(crate) fn outcome_critics(list: &str, backends: &Backends) -> Result<Vec<Arc<dyn harness::OutcomeCritic>>> {
+    Spec::parse_list(list)?.iter().map(|s| outcome_critic(s, backends)).collect()
+}
+
 pub(crate) fn agents(list: &str, backends: &Backends) -> Result<Vec<Arc<dyn Agent>>> {
     Spec::parse_list(list)?.iter().map(|s| agent(s, backends)).collect()
 }

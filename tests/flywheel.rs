@@ -401,3 +401,164 @@ fn the_llamafactory_goldens_were_made_from_what_the_export_writes_now() {
         }
     }
 }
+
+/// A loopback model server that is both an agent (opens Clock, then terminates with success) and
+/// an outcome judge (`fake-judge`: completed when the last listed action is a successful
+/// terminate). The judge's handler checks what an outcome critic must send.
+fn agent_and_outcome_judge() -> Server {
+    Server::start(move |r| {
+        let body = r.json();
+        let user = body["messages"].as_array().unwrap().iter().rev().find(|m| m["role"] == "user").unwrap().clone();
+        let parts = user["content"].as_array().cloned().unwrap_or_default();
+        let text: String = parts.iter().filter_map(|p| p["text"].as_str()).collect();
+        let content = if body["model"] == "fake-judge" {
+            assert!(text.contains("Verification: Has the task been completed? (Yes/No)"), "the outcome question: {text}");
+            assert!(text.contains("Task: ") && text.contains("Actions executed ("), "{text}");
+            let images = parts.iter().filter(|p| p["type"] == "image_url").count();
+            assert!((1..=2).contains(&images), "screenshots=2 bounds the screens shown ({images})");
+            assert_eq!(parts.last().unwrap()["type"], "text", "the screens come first, the text last");
+            let last_step = text.lines().rfind(|l| l.starts_with("Step ")).unwrap_or("");
+            let done = last_step.contains("terminate") && last_step.contains("success");
+            format!("The final screen was checked.\nVerification: Has the task been completed? (Yes/No) {}", if done { "Yes" } else { "No" })
+        } else if text.contains("current device): None") {
+            "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"open\", \"text\": \"Clock\"}}\n</tool_call>".to_string()
+        } else {
+            "<tool_call>\n{\"name\": \"mobile_use\", \"arguments\": {\"action\": \"terminate\", \"status\": \"success\"}}\n</tool_call>".to_string()
+        };
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
+    })
+}
+
+/// The last executed action of each finished episode of a run, by cell: (task, seed, critic).
+fn last_actions(run: &Path) -> HashMap<(String, u64), Value> {
+    let mut out = HashMap::new();
+    for e in journal(run) {
+        if e["event"] == "decision" && !e["action"].is_null() {
+            out.insert((e["cell"]["task"].as_str().unwrap().to_string(), e["cell"]["seed"].as_u64().unwrap()), e["action"].clone());
+        }
+    }
+    out
+}
+
+#[test]
+fn outcome_critics_judge_scored_and_unscored_runs_and_the_filter_keeps_what_they_accept() {
+    let server = agent_and_outcome_judge();
+    let sb = Sandbox::new();
+    // A scored simulator run (the scripted agent sometimes claims success wrongly) and an
+    // instruction-only run nothing can score.
+    sb.run(&["-q", "run", "--critics", "none", "--tasks", "contacts.*,clock.*", "--seeds", "2", "--run-dir", "scored"]).expect_code(0);
+    std::fs::write(
+        sb.path("tasks.jsonl"),
+        "{\"id\": \"alarm-7\", \"app\": \"clock\", \"instruction\": \"Set an alarm for 7:00 AM\"}\n{\"id\": \"timer-5\", \"app\": \"clock\", \"instruction\": \"Start a 5 minute timer\"}\n",
+    )
+    .unwrap();
+    let agent = format!("qwen2.5-vl:{}", server.url("/v1"));
+    sb.run(&["-q", "run", "--tasks-file", "tasks.jsonl", "--seeds", "2", "--agent", &agent, "--critics", "none", "--run-dir", "unscored", "--no-cache"])
+        .expect_code(0);
+
+    let judge = format!("openai:fake-judge@{}(key_env=, screenshots=2)", server.url("/v1"));
+    let err = sb.run(&["-q", "flywheel", "filter", "scored", "--policy", "all+judged-success", "--out", "fw0"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("--outcome-critic"), "{}", err.stderr);
+    let args =
+        ["-q", "flywheel", "filter", "scored", "unscored", "--outcome-critic", &judge, "--policy", "all,all+judged-success", "--out", "fw", "--no-cache"];
+    sb.run(&args).expect_code(0);
+    let report = read_json(&sb.path("fw/report.json"));
+
+    // Every finished episode judged once, with the answer the judge's rule gives.
+    let slug = |run: &str| {
+        let dir = sb.path(&format!("{run}/outcomes"));
+        let f = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "jsonl")).unwrap();
+        lines(&f)
+    };
+    let (scored, unscored) = (slug("scored"), slug("unscored"));
+    let scored_report = read_json(&sb.path("scored/report.json"));
+    let cells = scored_report["cells"].as_array().unwrap();
+    assert_eq!(scored.len(), cells.len());
+    assert_eq!(unscored.len(), 4);
+    let actions = last_actions(&sb.path("scored"));
+    let (mut tp, mut fp, mut tn, mut fn_) = (0, 0, 0, 0);
+    for rec in &scored {
+        let key = (rec["cell"]["task"].as_str().unwrap().to_string(), rec["cell"]["seed"].as_u64().unwrap());
+        let a = &actions[&key];
+        let claimed = a.to_string().contains("terminate") && a.to_string().contains("success");
+        let completed = rec["judgement"]["completed"].as_bool().unwrap();
+        assert_eq!(completed, claimed, "{key:?}: {a}");
+        let cell = cells.iter().find(|c| c["task"] == key.0.as_str() && c["seed"] == key.1).unwrap();
+        match (completed, cell["success"].as_bool().unwrap()) {
+            (true, true) => tp += 1,
+            (true, false) => fp += 1,
+            (false, false) => tn += 1,
+            (false, true) => fn_ += 1,
+        }
+        assert!(rec["score"].is_number() && rec["judgement"]["usage"]["calls"] == 1);
+    }
+    assert!(fp + tn > 0 && tp > 0, "the scored run has successes and failures ({tp} {fp} {tn} {fn_})");
+    assert!(unscored.iter().all(|r| r["score"].is_null() && r["judgement"]["completed"] == true));
+
+    // The report: the judge's confusion against the simulator's scores, and judged outcomes apart.
+    let o = report["outcomes"].as_array().unwrap();
+    let c = &o[0]["summary"]["against_scores"]["confusion"]["decided"];
+    assert_eq!((c["tp"].as_u64(), c["fp"].as_u64(), c["tn"].as_u64(), c["fn"].as_u64()), (Some(tp), Some(fp), Some(tn), Some(fn_)));
+    assert_eq!((o[1]["summary"]["unscored"].as_u64(), o[1]["summary"]["unscored_completed"].as_u64()), (Some(4), Some(4)));
+    assert!(o[1]["summary"]["against_scores"].is_null());
+    let md = std::fs::read_to_string(sb.path("fw/report.md")).unwrap();
+    assert!(md.contains("## Outcome critic") && md.contains("4/4 judged completed"), "{md}");
+
+    // The filter keeps exactly the episodes the judge accepted.
+    let filter = |policy: &str| report["filters"].as_array().unwrap().iter().find(|f| f["policy"] == policy).unwrap().clone();
+    let judged = filter("all+judged-success");
+    let all = filter("all");
+    assert_eq!(judged["episodes"]["total"], all["episodes"]["total"]);
+    assert!(judged["episodes"]["kept"].as_u64().unwrap() <= tp + fp + 4);
+    assert!(judged["episodes"]["kept"].as_u64().unwrap() < all["episodes"]["total"].as_u64().unwrap(), "the judge's Nos drop episodes");
+    let kept: std::collections::HashSet<(String, String, u64)> = lines(&sb.path("fw/recorded/all_judged-success/llamafactory.jsonl"))
+        .iter()
+        .map(|s| {
+            let p = &s["provenance"];
+            (p["run"].as_str().unwrap().to_string(), p["task"].as_str().unwrap().to_string(), p["seed"].as_u64().unwrap())
+        })
+        .collect();
+    assert!(!kept.is_empty());
+    for (run, recs) in [("scored", &scored), ("unscored", &unscored)] {
+        for rec in recs.iter() {
+            let key = (run.to_string(), rec["cell"]["task"].as_str().unwrap().to_string(), rec["cell"]["seed"].as_u64().unwrap());
+            if rec["judgement"]["completed"] == false {
+                assert!(!kept.contains(&key), "{key:?} was judged not completed but kept");
+            }
+        }
+    }
+    assert!(kept.iter().any(|k| k.0 == "unscored"), "judged-completed unscored episodes are kept");
+
+    // Resuming judges nothing again.
+    let hits = server.hits();
+    sb.run(&args).expect_code(0);
+    assert_eq!(server.hits(), hits, "every episode was already judged");
+    assert!(server.violations().is_empty(), "{:?}", server.violations());
+
+    // `run --outcome-critic`: the run report shows the judged outcomes apart from the scores.
+    sb.run(&[
+        "-q",
+        "run",
+        "--tasks-file",
+        "tasks.jsonl",
+        "--seeds",
+        "2",
+        "--agent",
+        &agent,
+        "--critics",
+        "none",
+        "--run-dir",
+        "unscored",
+        "--no-cache",
+        "--outcome-critic",
+        "self-report",
+    ])
+    .expect_code(0);
+    let run_md = std::fs::read_to_string(sb.path("unscored/report.md")).unwrap();
+    assert!(run_md.contains("## Judged outcomes") && run_md.contains("4/4 judged completed"), "{run_md}");
+    assert_eq!(read_json(&sb.path("unscored/report.json"))["outcomes"].as_array().map(Vec::len), Some(2), "both outcome critics' summaries");
+}

@@ -77,6 +77,27 @@ impl ApiCritic {
         &self.endpoint
     }
 
+    /// Its spec.
+    pub fn spec(&self) -> &str {
+        &self.spec
+    }
+
+    /// Its sampling settings.
+    pub fn generation(&self) -> &Generation {
+        &self.generation
+    }
+
+    /// The shared client it calls through.
+    pub fn client(&self) -> &ModelClient {
+        &self.client
+    }
+
+    /// The same critic under another spec (a wrapper's, e.g. with parameters only it reads).
+    pub fn with_spec(mut self, spec: String) -> Self {
+        self.spec = spec;
+        self
+    }
+
     /// The messages it sends for `proposal` in `ctx`.
     pub fn messages(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Vec<ChatMessage>, ComponentError> {
         let obs = ctx.observation;

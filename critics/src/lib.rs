@@ -29,6 +29,7 @@ pub mod consistency;
 pub mod gui_critic_r1;
 #[cfg(feature = "candle")]
 pub mod local;
+pub mod outcome;
 pub mod prompts;
 pub mod rules;
 pub mod verdict;

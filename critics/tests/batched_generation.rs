@@ -109,3 +109,31 @@ fn image_placeholders_are_never_generated() {
         assert_ne!(m.pick(&logits, &Sampling { temperature: 1.0, top_p: 1.0, max_new_tokens: 1, seed: 0 }, &mut rng) as usize, pad);
     }
 }
+
+/// An outcome critic shows several screens in one prompt: each image's placeholder expands to its
+/// own token count, and the vision tower encodes each image on its own (no attention across
+/// images), so the two-image embeddings are the one-image embeddings side by side.
+#[test]
+fn a_prompt_with_two_images_encodes_each_as_it_would_alone() {
+    let m = model();
+    let img0 = std::fs::read(dir().join("image_0.png")).unwrap();
+    let img1 = std::fs::read(dir().join("image_1.png")).unwrap();
+    let both = m.prompt_images("sys", "Has the task been completed?", &[&img0, &img1], "").unwrap();
+    let (one, two) = (m.prompt("sys", "x", Some(&img0), "").unwrap(), m.prompt("sys", "x", Some(&img1), "").unwrap());
+    let pad = m.model.config.image_token_id;
+    let count = |p: &Prompt| p.ids.iter().filter(|&&t| t == pad).count();
+    assert_eq!(count(&both), count(&one) + count(&two));
+    assert_eq!(both.grids, vec![one.grids[0], two.grids[0]]);
+    assert_eq!(both.rendered.matches("<|vision_start|><|image_pad|><|vision_end|>").count(), 2);
+    let joint = m.model.encode_images(both.pixel_values.as_ref().unwrap(), &both.grids).unwrap();
+    let a = m.model.encode_images(one.pixel_values.as_ref().unwrap(), &one.grids).unwrap();
+    let b = m.model.encode_images(two.pixel_values.as_ref().unwrap(), &two.grids).unwrap();
+    let apart = candle_core::Tensor::cat(&[&a, &b], 0).unwrap();
+    let diff: f32 = (joint - apart).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap();
+    assert!(diff < 1e-4, "max |joint - apart| = {diff}");
+    // And the whole prompt runs through the model.
+    let mut cache = Cache::default();
+    let logits = m.model.prefill(&both.ids, both.pixel_values.as_ref(), &both.grids, &mut cache, false).unwrap();
+    assert_eq!(logits.dims().last().copied(), Some(m.model.config.text.vocab_size));
+    assert!(m.prompt_images("sys", "<|vision_start|><|image_pad|><|vision_end|>x", &[&img0], "").is_err(), "placeholders in the text beyond the images given");
+}

@@ -38,6 +38,7 @@ pub mod journal;
 pub mod jsonl;
 pub mod model;
 pub mod observation;
+pub mod outcome;
 pub mod perf;
 pub mod precritic;
 pub mod prepared_image;
@@ -62,6 +63,7 @@ pub use episode::{AllRejectedPolicy, CriticErrorPolicy, LoopConfig, UnparseableV
 pub use error::Error;
 pub use geometry::{smart_resize, CoordinateSpace, Point, Rect, ResizeParams, Size};
 pub use observation::{Observation, Platform, Screenshot, ScreenshotRef, ScrollState, UiElement};
+pub use outcome::{OutcomeActions, OutcomeContext, OutcomeCritic, OutcomeJudgement};
 pub use precritic::{run_episode, EpisodeObserver};
 pub use record::{Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict};
 pub use report::RunExtras;

@@ -213,6 +213,89 @@ impl std::ops::AddAssign for Confusion {
     }
 }
 
+/// A binary judge that may abstain: the confusion of its decided answers, plus the cases it left
+/// undecided. Scored as CUARewardBench scores its unanimous ensemble: an undecided case counts
+/// against recall, specificity and overall accuracy (it is neither found nor rejected) but not
+/// against precision or NPV (nothing was claimed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct AbstainingConfusion {
+    /// The decided answers (flagged = judged positive).
+    pub decided: Confusion,
+    /// Truly positive, left undecided.
+    pub undecided_positive: u64,
+    /// Truly negative, left undecided.
+    pub undecided_negative: u64,
+}
+
+impl AbstainingConfusion {
+    /// Count one case: `judged` is `None` when the judge gave no answer.
+    pub fn add(&mut self, judged: Option<bool>, positive: bool) {
+        match (judged, positive) {
+            (Some(j), p) => self.decided.add(j, p),
+            (None, true) => self.undecided_positive += 1,
+            (None, false) => self.undecided_negative += 1,
+        }
+    }
+
+    /// Every case, undecided ones included.
+    pub fn total(&self) -> u64 {
+        self.decided.total() + self.undecided_positive + self.undecided_negative
+    }
+
+    /// TP / (TP + FP): undecided cases claim nothing.
+    pub fn precision(&self) -> f64 {
+        self.decided.precision()
+    }
+
+    /// TN / (TN + FN).
+    pub fn npv(&self) -> f64 {
+        self.decided.npv()
+    }
+
+    /// TP / all positives, undecided ones included.
+    pub fn recall(&self) -> f64 {
+        let c = &self.decided;
+        ratio(c.tp as f64, (c.tp + c.fn_ + self.undecided_positive) as f64)
+    }
+
+    /// TN / all negatives, undecided ones included.
+    pub fn specificity(&self) -> f64 {
+        let c = &self.decided;
+        ratio(c.tn as f64, (c.tn + c.fp + self.undecided_negative) as f64)
+    }
+
+    /// (TP + TN) / every case.
+    pub fn accuracy(&self) -> f64 {
+        ratio((self.decided.tp + self.decided.tn) as f64, self.total() as f64)
+    }
+
+    /// Harmonic mean of precision and (abstention-penalised) recall.
+    pub fn f1(&self) -> f64 {
+        let (p, r) = (self.precision(), self.recall());
+        ratio(2.0 * p * r, p + r)
+    }
+
+    /// Wilson intervals (95 %) of precision, NPV, recall, specificity and accuracy, in that order.
+    pub fn intervals(&self) -> [Interval; 5] {
+        let c = &self.decided;
+        [
+            wilson(c.tp, c.tp + c.fp, Z95),
+            wilson(c.tn, c.tn + c.fn_, Z95),
+            wilson(c.tp, c.tp + c.fn_ + self.undecided_positive, Z95),
+            wilson(c.tn, c.tn + c.fp + self.undecided_negative, Z95),
+            wilson(c.tp + c.tn, self.total(), Z95),
+        ]
+    }
+}
+
+impl std::ops::AddAssign for AbstainingConfusion {
+    fn add_assign(&mut self, o: AbstainingConfusion) {
+        self.decided += o.decided;
+        self.undecided_positive += o.undecided_positive;
+        self.undecided_negative += o.undecided_negative;
+    }
+}
+
 /// Percentile bootstrap intervals for accuracy and F1.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BootstrapIntervals {
@@ -372,6 +455,21 @@ mod tests {
 
     fn close(a: f64, b: f64, tol: f64) -> bool {
         (a - b).abs() <= tol
+    }
+
+    #[test]
+    fn abstentions_count_against_recall_specificity_and_accuracy_only() {
+        let mut c = AbstainingConfusion::default();
+        for (judged, positive) in
+            [(Some(true), true), (Some(true), false), (Some(false), false), (Some(false), true), (None, true), (None, false), (None, false)]
+        {
+            c.add(judged, positive);
+        }
+        assert_eq!(c.total(), 7);
+        assert!(close(c.precision(), 0.5, 1e-12) && close(c.npv(), 0.5, 1e-12));
+        assert!(close(c.recall(), 1.0 / 3.0, 1e-12), "{}", c.recall());
+        assert!(close(c.specificity(), 1.0 / 4.0, 1e-12), "{}", c.specificity());
+        assert!(close(c.accuracy(), 2.0 / 7.0, 1e-12));
     }
 
     #[test]

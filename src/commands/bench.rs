@@ -257,7 +257,7 @@ pub(super) fn cores() -> usize {
     std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2)
 }
 
-pub(super) struct Bar(pub(super) ProgressBar);
+pub(crate) struct Bar(pub(crate) ProgressBar);
 
 impl Bar {
     pub(super) fn new(quiet: bool, what: &str) -> Bar {

@@ -94,9 +94,15 @@ pub(crate) struct FlywheelFilterArgs {
     /// online critic recorded.
     #[arg(long, alias = "critics")]
     pub critic: Option<String>,
-    /// Filter policies, comma-separated: steps, all, share=X, cut, each optionally +success.
+    /// Filter policies, comma-separated: steps, all, share=X, cut, each optionally +success or
+    /// +judged-success (the outcome critic judged the episode completed).
     #[arg(long, default_value = "steps")]
     pub policy: String,
+    /// Outcome critic spec that judges each finished episode (the instruction, the actions, the
+    /// last screens): what `+judged-success` policies read, and what scores instruction-only runs.
+    /// Resumable (`RUN_DIR/outcomes/<critic>.jsonl`); see `run --outcome-critic`.
+    #[arg(long, value_name = "SPEC")]
+    pub outcome_critic: Option<String>,
     /// The agent prompt format of the exports (whatever agent rolled the runs out).
     #[arg(long, value_enum, default_value = "qwen2.5-vl")]
     pub format: AgentFormat,
@@ -245,6 +251,7 @@ impl PromptFormat for QwenFormat {
 struct FilterPlan<'a> {
     runs: Vec<PathBuf>,
     critics: Option<String>,
+    outcome_critic: Option<String>,
     policies: Vec<Policy>,
     format: AgentFormat,
     repeat: usize,
@@ -292,13 +299,24 @@ fn filter_runs(plan: &FilterPlan<'_>, quiet: bool) -> Result<Report> {
             }
         }
     }
+    let mut outcome_spec = None;
+    if let Some(spec) = &plan.outcome_critic {
+        let backends = registry::backends(plan.models.config.as_deref(), plan.models.no_cache)?;
+        let critic = registry::outcome_critic(&harness::Spec::parse(spec)?, &backends)?;
+        let jobs = plan.jobs.unwrap_or(8 * cores());
+        for run in &plan.runs {
+            let (dir, manifest) = RunDir::open(run)?;
+            super::run::judge_outcomes(&Arc::new(dir), &manifest, std::slice::from_ref(&critic), jobs, quiet)?;
+        }
+        outcome_spec = Some(critic.info().spec);
+    }
     let uitars = UiTarsFormat { language: "English".into(), window: 5 };
     let format: &dyn PromptFormat = match plan.format {
         AgentFormat::UiTars => &uitars,
         AgentFormat::Qwen => &QwenFormat,
     };
     let opts = ExportOptions { out: plan.out.clone(), format, repeat: plan.repeat, renderers: envs::scene_renderer };
-    let report = trainer::flywheel::filter_into(&opts, &plan.runs, &judges, &plan.policies)?;
+    let report = trainer::flywheel::filter_into(&opts, &plan.runs, &judges, &plan.policies, outcome_spec.as_deref())?;
     Ok(report)
 }
 
@@ -325,6 +343,7 @@ fn filter(args: FlywheelFilterArgs, quiet: bool) -> Result<ExitCode> {
     let plan = FilterPlan {
         runs: args.run_dirs.clone(),
         critics: args.critic.clone(),
+        outcome_critic: args.outcome_critic.clone(),
         policies: parse_policies(&args.policy)?,
         format: args.format,
         repeat: args.repeat,
@@ -361,6 +380,7 @@ fn default_flywheel(args: FlywheelArgs, quiet: bool) -> Result<ExitCode> {
     let plan = FilterPlan {
         runs: vec![run_dir],
         critics: Some("none,rules,oracle".into()),
+        outcome_critic: None,
         policies: parse_policies("steps,all")?,
         format: AgentFormat::Qwen,
         repeat: 1,

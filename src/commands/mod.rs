@@ -241,6 +241,10 @@ fn components() -> Result<ExitCode> {
     for (n, d) in critics::NAMES {
         println!("  {n:<12} {d}");
     }
+    println!("\nOutcome critics (--outcome-critic; screenshots=K on any):");
+    for (n, d) in critics::outcome::NAMES {
+        println!("  {n:<12} {d}");
+    }
     Ok(ExitCode::SUCCESS)
 }
 

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
+use harness::outcome::{OutcomeCritic, OutcomeOptions, OutcomeSummary};
 use harness::rundir::{Invocation, Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
 use harness::runner::{execute, RunPlan};
 use harness::{AllRejectedPolicy, CriticErrorPolicy, LoopConfig, SeedScheme, TaskInfo, UnparseableVerdictPolicy};
@@ -107,6 +108,13 @@ pub(crate) struct RunArgs {
     /// rendered on demand by `precritic render`).
     #[arg(long)]
     pub render_screenshots: bool,
+    /// Outcome critic specs, comma-separated, that judge every finished episode afterwards from
+    /// the instruction, the actions and the last screens (`self-report`, `gpt-4o`,
+    /// `openai:MODEL@URL`, `local:PATH`; `screenshots=K`, default 3). Unscored episodes
+    /// (`--tasks-file`) get a judged outcome, reported apart from scores; scored ones compare the
+    /// judge with the environment. Resumable: `RUN_DIR/outcomes/<critic>.jsonl`.
+    #[arg(long, value_name = "SPECS")]
+    pub outcome_critic: Option<String>,
     #[command(flatten)]
     pub real: RealEnvArgs,
     #[command(flatten)]
@@ -176,6 +184,10 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
     let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
     let agents = registry::agents(&args.agent, &backends)?;
     let critics = registry::critics(&args.critics, &backends)?;
+    let outcome_critics = match &args.outcome_critic {
+        Some(list) => registry::outcome_critics(list, &backends)?,
+        None => Vec::new(),
+    };
     let loop_config = loop_config(args)?;
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     // Real environments: one episode per server; the simulator: one per core.
@@ -196,7 +208,7 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
         sync_journal: true,
     };
     let run_dir = args.run_dir.clone().unwrap_or_else(|| super::timestamped_dir("runs"));
-    execute_plan(plan, &env_spec, &run_dir, quiet)
+    execute_plan(plan, &env_spec, &run_dir, &outcome_critics, quiet)
 }
 
 /// The scripted agent on every simulator task without a critic, one episode per (task, seed), into
@@ -218,12 +230,12 @@ pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, quiet: bool) -> 
         render_screenshots: false,
         sync_journal: true,
     };
-    execute_plan(plan, &harness::Spec::parse("sim")?, run_dir, quiet)
+    execute_plan(plan, &harness::Spec::parse("sim")?, run_dir, &[], quiet)
 }
 
 /// Execute a validated plan into `run_dir`, then write its report, viewer and the environment's
 /// own files.
-fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, quiet: bool) -> Result<Executed> {
+fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome_critics: &[Arc<dyn OutcomeCritic>], quiet: bool) -> Result<Executed> {
     plan.validate()?;
     let fresh = Manifest {
         format: MANIFEST_FORMAT.into(),
@@ -250,6 +262,8 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, quiet: 
     }
 
     let (_, manifest) = RunDir::open(dir.root())?;
+    let jobs = plan.jobs.max(1) * 4;
+    judge_outcomes(&dir, &manifest, outcome_critics, jobs, quiet)?;
     let report = harness::report::load(&dir, &manifest)?;
     harness::report::write(&dir, &report)?;
     // The viewer without rendering (scenes render on demand: `report --html` or `--serve`).
@@ -259,6 +273,37 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, quiet: 
         None => Vec::new(),
     };
     Ok(Executed { dir, report, outcome, viewer, extras })
+}
+
+/// Judge every finished episode of `dir` with each outcome critic (resuming what an earlier pass
+/// judged); a judgement whose call failed after its retries fails the command, and the next
+/// invocation retries it.
+pub(crate) fn judge_outcomes(
+    dir: &Arc<RunDir>,
+    manifest: &Manifest,
+    critics: &[Arc<dyn OutcomeCritic>],
+    jobs: usize,
+    quiet: bool,
+) -> Result<Vec<OutcomeSummary>> {
+    let runtime = crate::runtime::get()?;
+    let mut out = Vec::new();
+    for critic in critics {
+        let bar = Arc::new(super::bench::Bar::new(quiet, "episodes judged"));
+        let opts = OutcomeOptions { jobs, sync: true };
+        let summary = runtime.block_on(harness::outcome::judge_run(dir.clone(), manifest, critic.clone(), envs::scene_renderer, &opts, bar.clone()));
+        bar.0.finish_and_clear();
+        let summary = summary?;
+        if summary.failed > 0 {
+            bail!(
+                "{}: {} outcome judgement(s) by {} failed after retries; re-running the same command retries them",
+                dir.root().display(),
+                summary.failed,
+                summary.critic
+            );
+        }
+        out.push(summary);
+    }
+    Ok(out)
 }
 
 /// A run carried out, before anything is printed.
@@ -287,6 +332,9 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
             outcome.skipped,
             dir.root().display()
         );
+        for o in &report.outcomes {
+            print!("\n{}", harness::outcome::render_summary(o));
+        }
         for line in &extras {
             println!("{line}");
         }

@@ -152,7 +152,13 @@ impl std::fmt::Debug for LocalModel {
 
 /// The chat template for system + user(image, text), with the generation prompt: Qwen2.5-VL's.
 pub fn render_chat(system: &str, user_text: &str, with_image: bool) -> String {
-    let image = if with_image { "<|vision_start|><|image_pad|><|vision_end|>" } else { "" };
+    render_chat_images(system, user_text, usize::from(with_image))
+}
+
+/// The chat template for system + user(`images` images, then text), with the generation prompt:
+/// Qwen2.5-VL's rendering of a content list of images followed by a text.
+pub fn render_chat_images(system: &str, user_text: &str, images: usize) -> String {
+    let image = "<|vision_start|><|image_pad|><|vision_end|>".repeat(images);
     format!("<|im_start|>system\n{system}<|im_end|>\n<|im_start|>user\n{image}{user_text}<|im_end|>\n<|im_start|>assistant\n")
 }
 
@@ -291,23 +297,44 @@ impl LocalModel {
     /// The prompt for system + user(image, text), `assistant_prefix` appended after the
     /// generation prompt (for scoring).
     pub fn prompt(&self, system: &str, user_text: &str, image: Option<&[u8]>, assistant_prefix: &str) -> Result<Prompt, LocalError> {
-        let rendered = render_chat(system, user_text, image.is_some()) + assistant_prefix;
+        self.prompt_images(system, user_text, image.as_slice(), assistant_prefix)
+    }
+
+    /// The prompt for system + user(images in order, then text), `assistant_prefix` appended
+    /// after the generation prompt. Each image's placeholder expands to its own token count; the
+    /// patches are concatenated in order, as the processor does for a list of images.
+    pub fn prompt_images(&self, system: &str, user_text: &str, images: &[&[u8]], assistant_prefix: &str) -> Result<Prompt, LocalError> {
+        let rendered = render_chat_images(system, user_text, images.len()) + assistant_prefix;
         let ids = self.encode(&rendered)?;
-        let (pixel_values, grids, tokens) = match image {
-            None => (None, vec![], 0),
-            Some(bytes) => {
-                let img = self.image_inputs(bytes)?;
-                (Some(img.pixel_values), vec![img.grid], img.tokens)
-            }
+        let mut pixels = Vec::with_capacity(images.len());
+        let (mut grids, mut tokens) = (Vec::with_capacity(images.len()), Vec::with_capacity(images.len()));
+        for bytes in images {
+            let img = self.image_inputs(bytes)?;
+            pixels.push(img.pixel_values);
+            grids.push(img.grid);
+            tokens.push(img.tokens);
+        }
+        let pixel_values = match pixels.len() {
+            0 => None,
+            1 => pixels.pop(),
+            _ => Some(Tensor::cat(&pixels, 0)?),
         };
         let pad = self.model.config.image_token_id;
-        let mut expanded = Vec::with_capacity(ids.len() + tokens);
+        let mut expanded = Vec::with_capacity(ids.len() + tokens.iter().sum::<usize>());
+        let mut next_image = 0;
         for id in ids {
             if id == pad {
-                expanded.extend(std::iter::repeat_n(pad, tokens));
+                let n = *tokens
+                    .get(next_image)
+                    .ok_or_else(|| LocalError::Input(format!("the prompt text holds more image placeholders than the {} image(s) given", images.len())))?;
+                expanded.extend(std::iter::repeat_n(pad, n));
+                next_image += 1;
             } else {
                 expanded.push(id);
             }
+        }
+        if next_image != images.len() {
+            return Err(LocalError::Input(format!("{next_image} image placeholder(s) in the prompt but {} image(s) given", images.len())));
         }
         Ok(Prompt { ids: expanded, pixel_values, grids, rendered })
     }
@@ -709,6 +736,59 @@ impl LocalCritic {
         let (reply, answer) = tokio::sync::oneshot::channel();
         self.jobs.send(Job { prompt, sampling, reply }).map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?;
         answer.await.map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?.map_err(ComponentError::fatal)
+    }
+}
+
+/// `local:PATH` as an outcome critic: the same in-process model (and batching thread), shown the
+/// last K screens in one prompt with the outcome question.
+#[derive(Debug)]
+pub struct LocalOutcomeCritic {
+    critic: LocalCritic,
+    spec: String,
+    screenshots: usize,
+}
+
+impl LocalOutcomeCritic {
+    /// Wrap a loaded local critic; `spec` is the outcome spec (with its `screenshots=K`).
+    pub fn new(critic: LocalCritic, spec: String, screenshots: usize) -> Self {
+        LocalOutcomeCritic { critic, spec, screenshots }
+    }
+}
+
+#[async_trait]
+impl harness::OutcomeCritic for LocalOutcomeCritic {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new(self.spec.clone(), format!("Qwen2.5-VL in-process (candle) from {}, precritic's outcome prompt", self.critic.model.dir.display()))
+    }
+
+    fn max_screenshots(&self) -> usize {
+        self.screenshots
+    }
+
+    async fn judge_outcome(&self, ctx: &harness::OutcomeContext<'_>) -> Result<harness::OutcomeJudgement, ComponentError> {
+        let started = std::time::Instant::now();
+        let (system, user) = crate::outcome::outcome_prompt(ctx);
+        let mut pngs = Vec::with_capacity(ctx.screenshots.len());
+        for shot in ctx.screenshots {
+            pngs.push(shot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?.to_vec());
+        }
+        let model = self.critic.model.clone();
+        let user_text = user.clone();
+        let permit = self.critic.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
+        let prompt = tokio::task::spawn_blocking(move || {
+            let images: Vec<&[u8]> = pngs.iter().map(Vec::as_slice).collect();
+            model.prompt_images(&system, &user_text, &images, "")
+        })
+        .await
+        .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
+        .map_err(|e| ComponentError::fatal(e.to_string()))?;
+        drop(permit);
+        let input_tokens = prompt.ids.len() as u64;
+        let ids = self.critic.generate(prompt, Sampling { seed: ctx.seed, ..self.critic.sampling.clone() }).await?;
+        let output_tokens = ids.len() as u64;
+        let text = self.critic.model.decode(&ids).map_err(|e| ComponentError::fatal(e.to_string()))?;
+        let usage = Usage { calls: 1, cached_calls: 0, input_tokens, output_tokens, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
+        Ok(harness::OutcomeJudgement { completed: crate::outcome::parse_outcome(&text), text, prompt: user, usage, faults: Vec::new() })
     }
 }
 

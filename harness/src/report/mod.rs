@@ -41,6 +41,10 @@ pub struct Report {
     pub tasks: Vec<TaskRow>,
     /// One entry per cell.
     pub cells: Vec<CellReport>,
+    /// What outcome critics judged of the run's finished episodes (`run --outcome-critic`):
+    /// judged outcomes of unscored episodes, and each judge against the environment's scores.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub outcomes: Vec<crate::outcome::OutcomeSummary>,
 }
 
 /// About the run.
@@ -631,7 +635,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         spent: spent_total,
         faults: faults_total,
     };
-    Report { run, groups, tasks: task_rows, cells }
+    Report { run, groups, tasks: task_rows, cells, outcomes: Vec::new() }
 }
 
 /// Read a run directory's journal (tolerating a torn last line, which is left in place) and build
@@ -647,5 +651,7 @@ pub fn load(dir: &crate::rundir::RunDir, manifest: &Manifest) -> Result<Report, 
     } else {
         vec![]
     };
-    Ok(build(manifest, &events))
+    let mut report = build(manifest, &events);
+    report.outcomes = crate::outcome::summaries(dir.root())?;
+    Ok(report)
 }

@@ -207,6 +207,13 @@ pub fn render_markdown(report: &Report) -> String {
         }
         s.push('\n');
     }
+    if !report.outcomes.is_empty() {
+        let _ = writeln!(s, "## Judged outcomes (outcome critics)\n");
+        let _ = writeln!(s, "An outcome critic's answer is a judgement, not a score: it never enters the success rates above.\n");
+        for o in &report.outcomes {
+            let _ = writeln!(s, "```\n{}```\n", crate::outcome::render_summary(o));
+        }
+    }
     let errored: Vec<&CellReport> = report.cells.iter().filter(|c| c.status == CellState::Errored).collect();
     if !errored.is_empty() {
         let _ = writeln!(s, "## Errored cells\n");

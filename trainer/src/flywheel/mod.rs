@@ -153,6 +153,9 @@ pub struct JudgedEpisode {
     pub platform: Platform,
     /// The environment's score; `None` for unscored episodes.
     pub score: Option<f64>,
+    /// The outcome critic's judgement (`--outcome-critic`): completed, not, or none (no outcome
+    /// critic, an unreadable answer, or no judgement of this episode).
+    pub judged_completed: Option<bool>,
     /// The executed steps, in order (a step that executed nothing ends the list).
     pub steps: Vec<JudgedStep>,
 }
@@ -196,9 +199,28 @@ fn replay_verdicts(dir: &RunDir, critic: &str) -> Result<HashMap<AttemptKey, Rep
     Ok(records.into_iter().map(|r| (r.key.clone(), r)).collect())
 }
 
-/// Every finished episode of the run at `path`, judged by `judge`.
-pub fn judged_episodes(path: &Path, judge: &Judge) -> Result<Vec<JudgedEpisode>, FlywheelError> {
+/// The outcome critic `critic`'s judgements of the run in `dir` (`RUN_DIR/outcomes/<critic>.jsonl`).
+fn outcome_judgements(dir: &RunDir, critic: &str) -> Result<Vec<harness::outcome::OutcomeRecord>, FlywheelError> {
+    let path = harness::outcome::outcomes_path(dir.root(), critic);
+    if !path.is_file() {
+        return Err(FlywheelError::Usage(format!(
+            "{}: no outcome judgements by {critic:?} ({} does not exist): judge the run first (`flywheel filter --outcome-critic {critic}`)",
+            dir.root().display(),
+            path.display()
+        )));
+    }
+    Ok(harness::outcome::read_records(&path)?)
+}
+
+/// Every finished episode of the run at `path`, judged by `judge` (and, with `outcome_critic`,
+/// its episodes' outcomes as that outcome critic judged them).
+pub fn judged_episodes(path: &Path, judge: &Judge, outcome_critic: Option<&str>) -> Result<Vec<JudgedEpisode>, FlywheelError> {
     let (dir, manifest) = RunDir::open(path)?;
+    let outcome_records = match outcome_critic {
+        Some(c) => outcome_judgements(&dir, c)?,
+        None => Vec::new(),
+    };
+    let outcomes = harness::outcome::latest(&outcome_records);
     let (events, _) = harness::journal::read(&dir.journal_path())?;
     let episodes = finished_episodes(&manifest, &events);
     let replayed = match judge {
@@ -254,6 +276,7 @@ pub fn judged_episodes(path: &Path, judge: &Judge) -> Result<Vec<JudgedEpisode>,
             instruction: ep.instruction.clone(),
             platform: ep.task.platform,
             score: ep.score,
+            judged_completed: outcomes.get(&harness::outcome::EpisodeKey { cell: ep.cell.clone(), try_no: ep.try_no }).and_then(|r| r.completed()),
             steps,
         });
     }
@@ -271,14 +294,29 @@ pub fn filter_into(
     runs: &[PathBuf],
     judges: &[Judge],
     policies: &[policy::Policy],
+    outcome_critic: Option<&str>,
 ) -> Result<report::Report, FlywheelError> {
+    if outcome_critic.is_none() && policies.iter().any(|p| p.outcome == policy::OutcomeRequirement::JudgedSuccess) {
+        return Err(FlywheelError::Usage("a +judged-success policy needs an outcome critic (--outcome-critic SPEC) to judge the episodes".into()));
+    }
     let mut judged = Vec::new();
     for judge in judges {
         let mut episodes = Vec::new();
         for run in runs {
-            episodes.extend(judged_episodes(run, judge)?);
+            episodes.extend(judged_episodes(run, judge, outcome_critic)?);
         }
         judged.push((judge, episodes));
+    }
+    let mut outcomes = Vec::new();
+    if let Some(critic) = outcome_critic {
+        for run in runs {
+            let (dir, _) = RunDir::open(run)?;
+            let records = outcome_judgements(&dir, critic)?;
+            outcomes.push(report::RunOutcomes {
+                run: run.display().to_string(),
+                summary: harness::outcome::summarise(critic, &records, harness::outcome::outcomes_path(dir.root(), critic)),
+            });
+        }
     }
     std::fs::create_dir_all(&opts.out).map_err(|e| FlywheelError::io(&opts.out, e))?;
     let mut filters = Vec::new();
@@ -291,6 +329,7 @@ pub fn filter_into(
         format: opts.format.name().to_string(),
         repeat: opts.repeat,
         filters,
+        outcomes,
     };
     let write = |name: &str, text: String| harness::rundir::write_file_atomic(&opts.out.join(name), text.as_bytes(), false);
     let pretty = |v: &serde_json::Value| serde_json::to_string_pretty(v).map_err(|e| FlywheelError::Usage(e.to_string()));

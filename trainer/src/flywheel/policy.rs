@@ -12,8 +12,11 @@
 //! | `cut` | each trajectory's steps up to its first No | prefix: what happened after a mistake is learnt from a wrong state |
 //!
 //! `+success` (e.g. `all+success`) also requires a score of 1 where the episode has a score;
-//! unscored episodes pass. Verdicts other than Yes (No, unreadable, abstained, or none because the
-//! judge's call failed) never keep a step.
+//! unscored episodes pass. `+judged-success` requires instead that an outcome critic
+//! (`flywheel filter --outcome-critic SPEC`) judged the episode completed — scored or not: the
+//! judge decides, and the report shows how it agrees with the scores where there are some.
+//! Verdicts other than Yes (No, unreadable, abstained, or none because the judge's call failed)
+//! never keep a step; neither does an outcome judgement that is missing or unreadable.
 
 use super::{FlywheelError, JudgedEpisode};
 
@@ -31,21 +34,36 @@ pub enum Scope {
     Prefix,
 }
 
+/// What a policy asks of an episode's outcome.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutcomeRequirement {
+    /// Nothing.
+    Any,
+    /// `+success`: a scored episode must have succeeded; unscored ones pass.
+    ScoredSuccess,
+    /// `+judged-success`: the outcome critic judged the episode completed.
+    JudgedSuccess,
+}
+
 /// A filter policy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Policy {
     /// What it keeps.
     pub scope: Scope,
-    /// Scored episodes must have succeeded.
-    pub require_success: bool,
+    /// What the episode's outcome must be.
+    pub outcome: OutcomeRequirement,
 }
 
 impl Policy {
-    /// Parse `steps`, `all`, `share=0.8`, `cut`, each optionally with `+success`.
+    /// Parse `steps`, `all`, `share=0.8`, `cut`, each optionally with `+success` or
+    /// `+judged-success`.
     pub fn parse(s: &str) -> Result<Policy, FlywheelError> {
-        let (base, require_success) = match s.strip_suffix("+success") {
-            Some(b) => (b, true),
-            None => (s, false),
+        let (base, outcome) = if let Some(b) = s.strip_suffix("+judged-success") {
+            (b, OutcomeRequirement::JudgedSuccess)
+        } else if let Some(b) = s.strip_suffix("+success") {
+            (b, OutcomeRequirement::ScoredSuccess)
+        } else {
+            (s, OutcomeRequirement::Any)
         };
         let scope = match base {
             "steps" => Scope::Steps,
@@ -53,10 +71,14 @@ impl Policy {
             "cut" => Scope::Prefix,
             other => match other.strip_prefix("share=").map(str::parse::<f64>) {
                 Some(Ok(x)) if (0.0..=1.0).contains(&x) => Scope::Trajectories { min_share: x },
-                _ => return Err(FlywheelError::Usage(format!("--policy {s:?}: expected steps, all, share=X (0–1) or cut, optionally +success"))),
+                _ => {
+                    return Err(FlywheelError::Usage(format!(
+                        "--policy {s:?}: expected steps, all, share=X (0–1) or cut, optionally +success or +judged-success"
+                    )))
+                }
             },
         };
-        Ok(Policy { scope, require_success })
+        Ok(Policy { scope, outcome })
     }
 
     /// The canonical name (a folder name too).
@@ -67,16 +89,21 @@ impl Policy {
             Scope::Trajectories { min_share } => format!("share={min_share}"),
             Scope::Prefix => "cut".to_string(),
         };
-        if self.require_success {
-            format!("{base}+success")
-        } else {
-            base
+        match self.outcome {
+            OutcomeRequirement::Any => base,
+            OutcomeRequirement::ScoredSuccess => format!("{base}+success"),
+            OutcomeRequirement::JudgedSuccess => format!("{base}+judged-success"),
         }
     }
 
     /// Indices of `ep.steps` the policy keeps.
     pub fn select(&self, ep: &JudgedEpisode) -> Vec<usize> {
-        if self.require_success && ep.succeeded() == Some(false) {
+        let passes = match self.outcome {
+            OutcomeRequirement::Any => true,
+            OutcomeRequirement::ScoredSuccess => ep.succeeded() != Some(false),
+            OutcomeRequirement::JudgedSuccess => ep.judged_completed == Some(true),
+        };
+        if !passes {
             return vec![];
         }
         let yes: Vec<bool> = ep.steps.iter().map(|s| s.executed.accepted()).collect();
@@ -151,6 +178,7 @@ mod tests {
             instruction: "i".into(),
             platform: Platform::Mobile,
             score,
+            judged_completed: None,
             steps: verdicts
                 .iter()
                 .enumerate()
@@ -179,7 +207,13 @@ mod tests {
         assert_eq!(keep("steps+success"), Vec::<usize>::new(), "a failed episode");
         let clean = episode(&[Y, Y], None);
         assert_eq!(Policy::parse("all+success").unwrap_or_else(|e| panic!("{e}")).select(&clean), vec![0, 1], "unscored episodes pass +success");
-        for p in ["steps", "all", "share=0.5", "cut+success"] {
+        let judged = |completed: Option<bool>, score: Option<f64>| JudgedEpisode { judged_completed: completed, ..episode(&[Y, Y], score) };
+        let keep_judged = |e: &JudgedEpisode| Policy::parse("all+judged-success").unwrap_or_else(|e| panic!("{e}")).select(e);
+        assert_eq!(keep_judged(&judged(Some(true), None)), vec![0, 1], "an unscored episode judged completed");
+        assert_eq!(keep_judged(&judged(Some(true), Some(0.0))), vec![0, 1], "the judge decides, not the score");
+        assert_eq!(keep_judged(&judged(Some(false), Some(1.0))), Vec::<usize>::new());
+        assert_eq!(keep_judged(&judged(None, None)), Vec::<usize>::new(), "no readable judgement keeps nothing");
+        for p in ["steps", "all", "share=0.5", "cut+success", "steps+judged-success"] {
             assert_eq!(Policy::parse(p).unwrap_or_else(|e| panic!("{e}")).name(), p);
         }
         assert!(Policy::parse("share=2").is_err() && Policy::parse("most").is_err());

@@ -130,6 +130,19 @@ pub struct Report {
     pub repeat: usize,
     /// One per judge × policy.
     pub filters: Vec<FilterReport>,
+    /// Per run, what the outcome critic judged (`--outcome-critic`): judged outcomes of unscored
+    /// episodes and its confusion against the scores.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub outcomes: Vec<RunOutcomes>,
+}
+
+/// An outcome critic on one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunOutcomes {
+    /// The run directory.
+    pub run: String,
+    /// What it judged.
+    pub summary: harness::outcome::OutcomeSummary,
 }
 
 fn pct(x: Option<f64>) -> String {
@@ -186,6 +199,12 @@ pub fn render(r: &Report) -> String {
             md.push_str(&format!(" {}/{} |", k.kept, k.total));
         }
         md.push('\n');
+    }
+    if !r.outcomes.is_empty() {
+        md.push_str("\n## Outcome critic\n\n`+judged-success` keeps episodes the outcome critic judged completed. Against the environment's scores (where it scored):\n\n");
+        for o in &r.outcomes {
+            md.push_str(&format!("{}:\n```\n{}```\n", o.run, harness::outcome::render_summary(&o.summary)));
+        }
     }
     md
 }
