@@ -488,3 +488,147 @@ fn agent_reward_bench_judgments_score_as_its_script_scores_them() {
         assert_eq!(std::fs::read_to_string(sb.path("o").join(file)).unwrap(), want, "{file}");
     }
 }
+
+/// A loopback model server for CUARewardBench: `fake-judge` (outcome) says completed when the last
+/// listed action is `DONE` and gives no answer on instructions marked ambiguous; `fake-critic`
+/// (step) accepts clicks and rejects everything else. Both check what they are sent.
+fn cua_reward_models() -> Server {
+    Server::start(|r| {
+        let body = r.json();
+        let user = body["messages"].as_array().unwrap().iter().rev().find(|m| m["role"] == "user").unwrap().clone();
+        let parts = user["content"].as_array().cloned().unwrap_or_default();
+        let text: String = parts.iter().filter_map(|p| p["text"].as_str()).collect();
+        let images = parts.iter().filter(|p| p["type"] == "image_url").count();
+        let content = match body["model"].as_str() {
+            Some("fake-judge") => {
+                assert!((1..=2).contains(&images), "screenshots=2: {images} screens");
+                assert!(text.contains("Platform: desktop computer") && text.contains("Step 1: "), "{text}");
+                if text.contains("(ambiguous)") {
+                    "I cannot tell from these screens.".to_string()
+                } else {
+                    let last = text.lines().rfind(|l| l.starts_with("Step ")).unwrap_or("");
+                    format!("Checked.\nVerification: Has the task been completed? (Yes/No) {}", if last.ends_with(": DONE") { "Yes" } else { "No" })
+                }
+            }
+            Some("fake-critic") => {
+                assert_eq!(images, 1, "one screen: the one the action was decided on");
+                let current = text.rsplit("Current Action:\n").next().unwrap_or("");
+                let yes = current.starts_with("pyautogui.click");
+                format!("Judged.\nVerification: Does this action contribute to the completion of the task? (Yes/No) {}", if yes { "Yes" } else { "No" })
+            }
+            other => panic!("unexpected model {other:?}"),
+        };
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
+    })
+}
+
+#[test]
+fn cua_reward_bench_is_judged_from_its_release_layout_and_scored_with_undecided_answers() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/cua_reward_bench");
+    let items: Value = read_json(&fixture.join("data/annotations/cuarewardbench-v0.4.json"));
+    let server = cua_reward_models();
+    let sb = Sandbox::new();
+    let judge = format!("openai:fake-judge@{}(key_env=, screenshots=2)", server.url("/v1"));
+    let critic = format!("openai:fake-critic@{}(key_env=)", server.url("/v1"));
+    let data = fixture.to_string_lossy().to_string();
+    let args = ["-q", "bench", "run", "--data", &data, "--outcome-critic", &judge, "--critics", &critic, "--out", "o", "--no-cache", "--json"];
+    let ran = sb.run(&args);
+    assert!(server.violations().is_empty(), "{:?}", server.violations());
+    let ran = ran.expect_code(0);
+    let out: Value = serde_json::from_str(&ran.stdout).unwrap();
+
+    // Expected from the annotations and the servers' rules, computed here.
+    let (mut orm, mut prm) = ([0u64; 4], [0u64; 4]); // tp fp fn tn
+    let (mut orm_none, mut prm_none) = (0u64, 0u64);
+    for it in items.as_array().unwrap() {
+        let dir = fixture
+            .join("data/trajectories/osworld_verified")
+            .join(it["model_setting"].as_str().unwrap())
+            .join(it["task_type"].as_str().unwrap())
+            .join(it["task_id"].as_str().unwrap());
+        let actions: Vec<String> = std::fs::read_to_string(dir.join("traj.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let v: Value = serde_json::from_str(l).unwrap();
+                v["action"].as_str().map(str::to_string).unwrap_or_else(|| v["action"]["command"].as_str().unwrap().to_string())
+            })
+            .collect();
+        let success = it["result"] == "1";
+        let count = |c: &mut [u64; 4], predicted: bool, label: bool| {
+            c[match (predicted, label) {
+                (true, true) => 0,
+                (true, false) => 1,
+                (false, true) => 2,
+                (false, false) => 3,
+            }] += 1
+        };
+        if it["instruction"].as_str().unwrap().contains("(ambiguous)") {
+            orm_none += 1;
+        } else {
+            count(&mut orm, actions.last().unwrap() == "DONE", success);
+        }
+        for (list, label) in [
+            ("key_good_in_success", true),
+            ("key_bad_in_success", false),
+            ("key_good_after_bad_in_success", true),
+            ("key_bad_in_fail", false),
+            ("key_good_before_bad_in_fail", true),
+        ] {
+            for s in it.get(list).and_then(Value::as_array).into_iter().flatten() {
+                let n = s.as_u64().unwrap() as usize;
+                if n == 1 {
+                    prm_none += 1;
+                } else {
+                    count(&mut prm, actions[n - 1].starts_with("pyautogui.click"), label);
+                }
+            }
+        }
+    }
+    let scores = out["scores"].as_array().unwrap();
+    let of = |kind: &str| scores.iter().find(|s| s["kind"] == kind).unwrap_or_else(|| panic!("no {kind} scores"));
+    let counts = |s: &Value| {
+        let c = &s["overall"]["confusion"];
+        let d = &c["decided"];
+        (
+            [d["tp"].as_u64().unwrap(), d["fp"].as_u64().unwrap(), d["fn"].as_u64().unwrap(), d["tn"].as_u64().unwrap()],
+            c["undecided_positive"].as_u64().unwrap() + c["undecided_negative"].as_u64().unwrap(),
+        )
+    };
+    assert_eq!(counts(of("orm")), (orm, orm_none));
+    assert_eq!(counts(of("prm")), (prm, prm_none));
+    assert!(orm_none > 0 && prm_none > 0 && orm[1] > 0, "the fixture exercises undecided answers and a false success");
+    // Undecided answers count against recall, specificity and accuracy, not precision or NPV.
+    let m = &of("orm")["overall"];
+    let total = (orm.iter().sum::<u64>() + orm_none) as f64;
+    assert!((m["accuracy"].as_f64().unwrap() - (orm[0] + orm[3]) as f64 / total).abs() < 1e-12);
+    assert!((m["precision"].as_f64().unwrap() - orm[0] as f64 / (orm[0] + orm[1]) as f64).abs() < 1e-12);
+    assert!(of("orm")["by_task_type"].as_object().unwrap().contains_key("libreoffice_calc"));
+    assert_eq!(of("prm")["unseen"], prm_none);
+
+    // Resumable: a re-run calls nothing; `bench score` reads the same files to the same scores.
+    let hits = server.hits();
+    sb.run(&args).expect_code(0);
+    assert_eq!(server.hits(), hits);
+    let scored: Value =
+        serde_json::from_str(&sb.run(&["-q", "bench", "score", "--benchmark", "cua-reward-bench", "o", "--json"]).expect_code(0).stdout).unwrap();
+    assert_eq!(&scored, &out["scores"]);
+    let text = sb.run(&["-q", "bench", "score", "--benchmark", "cua-reward-bench", "o"]).expect_code(0).stdout;
+    assert!(text.contains("ORM (trajectory outcome") && text.contains("task_type chrome"), "{text}");
+
+    // A bad annotation names its file, line and field, and nothing is judged.
+    let bad = sb.path("bad");
+    std::fs::create_dir_all(bad.join("data/annotations")).unwrap();
+    std::fs::create_dir_all(bad.join("data/trajectories")).unwrap();
+    std::fs::write(
+        bad.join("data/annotations/a.json"),
+        "[\n {\"model_setting\": \"m\", \"task_type\": \"t\", \"task_id\": \"x\", \"instruction\": \"i\", \"result\": \"1\", \"step_num\": \"two\"}\n]\n",
+    )
+    .unwrap();
+    let err = sb.run(&["-q", "bench", "run", "--data", &bad.to_string_lossy(), "--outcome-critic", "self-report", "--out", "o2"]);
+    assert_ne!(err.code, 0);
+    assert!(err.stderr.contains("a.json, line 2, field `step_num`"), "{}", err.stderr);
+}

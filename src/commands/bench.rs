@@ -57,6 +57,10 @@ pub(crate) enum BenchmarkKind {
     /// score_judgments.py against `--annotations DIR`'s annotations.csv and splits.csv).
     #[value(name = "agent-reward-bench")]
     AgentRewardBench,
+    /// CUARewardBench (the verdict files `bench run --data CHECKOUT` writes: ORM and PRM,
+    /// precision / NPV / recall / specificity / OA / F1 by task type, model setting, length).
+    #[value(name = "cua-reward-bench")]
+    CuaRewardBench,
 }
 
 #[derive(Debug, Subcommand)]
@@ -80,10 +84,15 @@ pub(crate) struct BenchRunArgs {
     /// simulator benchmark shipped in bench/sim.
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Critic specs, comma-separated. GUI-Critic-Test rows carry their own prompt and take model
-    /// specs (gpt-4o, os-oracle:URL, gui-critic-r1:URL, ...).
-    #[arg(long, alias = "critic", default_value = "none,rules,oracle")]
-    pub critics: String,
+    /// Critic specs, comma-separated (default: none,rules,oracle on OS-Critic Bench; none on
+    /// CUARewardBench, whose step verdicts need a step critic). GUI-Critic-Test rows carry their
+    /// own prompt and take model specs (gpt-4o, os-oracle:URL, gui-critic-r1:URL, ...).
+    #[arg(long, alias = "critic")]
+    pub critics: Option<String>,
+    /// CUARewardBench: outcome critic specs, comma-separated, for its outcome (ORM) verdicts
+    /// (`self-report`, `gpt-4o`, `openai:MODEL@URL`, `local:PATH`; `screenshots=K`).
+    #[arg(long, value_name = "SPECS")]
+    pub outcome_critic: Option<String>,
     /// GUI-Critic-Test: the directory the rows' screenshot paths are relative to (its images are
     /// not in the release; supply your own copy).
     #[arg(long, value_name = "DIR")]
@@ -305,8 +314,14 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
     if critics::bench::gui_critic::is_gui_critic_dir(&data) {
         return gui_critic_run(&args, &data, quiet);
     }
+    if critics::bench::cua_reward::is_release(&data) {
+        return cua_reward_run(&args, &data, quiet);
+    }
+    if args.outcome_critic.is_some() {
+        bail!("--outcome-critic judges trajectories: CUARewardBench (a checkout with data/annotations and data/trajectories), not {}", data.display());
+    }
     let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
-    let critics = registry::critics(&args.critics, &backends)?;
+    let critics = registry::critics(args.critics.as_deref().unwrap_or("none,rules,oracle"), &backends)?;
     let bench = Bench::load(&data, policy(args.on_bad_row))?;
     if bench.rows.is_empty() {
         bail!("{}: no valid rows", data.display());
@@ -397,6 +412,9 @@ fn bench_score(args: BenchScoreArgs) -> Result<ExitCode> {
     if args.benchmark == BenchmarkKind::GuiCriticTest {
         return gui_critic_score(&args);
     }
+    if args.benchmark == BenchmarkKind::CuaRewardBench {
+        return cua_reward_score(&args);
+    }
     if args.benchmark == BenchmarkKind::AgentRewardBench {
         return agent_reward_score(&args);
     }
@@ -417,6 +435,92 @@ fn bench_score(args: BenchScoreArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// `bench run` on a CUARewardBench checkout: outcome verdicts by the outcome critics, step
+/// verdicts on the annotated key steps by the step critics, then the scores.
+fn cua_reward_run(args: &BenchRunArgs, data: &Path, quiet: bool) -> Result<ExitCode> {
+    use critics::bench::cua_reward::{self, Judge};
+    let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
+    let mut judges = Vec::new();
+    if let Some(list) = &args.outcome_critic {
+        judges.extend(registry::outcome_critics(list, &backends)?.into_iter().map(Judge::Outcome));
+    }
+    if let Some(list) = &args.critics {
+        judges.extend(registry::critics(list, &backends)?.into_iter().map(Judge::Step));
+    }
+    if judges.is_empty() {
+        bail!("{}: CUARewardBench needs judges: --outcome-critic SPECS for its outcome verdicts, --critics SPECS for its step verdicts", data.display());
+    }
+    let file = cua_reward::annotation_file(data)?;
+    let items = cua_reward::read_items(&file)?;
+    let steps: usize = items.iter().map(|i| i.key_steps.len()).sum();
+    eprintln!("{}: CUARewardBench, {} trajectories, {} annotated key steps", file.display(), items.len(), steps);
+    let out = args.out.clone().unwrap_or_else(|| super::timestamped_dir("bench-runs"));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let jobs = args.jobs.unwrap_or(8 * cores());
+    if jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    let bar = Arc::new(Bar::new(quiet, "verdicts"));
+    let summaries = crate::runtime::get()?.block_on(cua_reward::judge(data, Arc::new(items), &judges, &out, jobs, bar.clone()));
+    bar.0.finish_and_clear();
+    let summaries = summaries?;
+    let mut scores = Vec::new();
+    for s in &summaries {
+        scores.extend(cua_reward::score_file(&s.output)?);
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"runs": summaries, "scores": scores}))?);
+    } else {
+        for s in &summaries {
+            println!("{:<28} {} judged now, {} done before, {} failed -> {}", s.critic, s.judged, s.already_done, s.failed, s.output.display());
+        }
+        println!();
+        print!("{}", cua_reward::render(&scores));
+        println!("outputs in {} (score again with `precritic bench score --benchmark cua-reward-bench {}`)", out.display(), out.display());
+    }
+    let failed: usize = summaries.iter().map(|s| s.failed).sum();
+    if failed > 0 {
+        eprintln!("{failed} verdict(s) failed after retries; re-running the same command retries them");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bench score --benchmark cua-reward-bench`: the verdict files of `bench run`, scored.
+fn cua_reward_score(args: &BenchScoreArgs) -> Result<ExitCode> {
+    let mut files = Vec::new();
+    for input in &args.inputs {
+        let p = PathBuf::from(input);
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(&p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| {
+                    f.extension().is_some_and(|x| x == "jsonl")
+                        && f.file_name().is_some_and(|n| n.to_string_lossy().starts_with("orm_") || n.to_string_lossy().starts_with("prm_"))
+                })
+                .collect();
+            found.sort();
+            files.extend(found);
+        } else {
+            files.push(p);
+        }
+    }
+    if files.is_empty() {
+        bail!("no CUARewardBench verdict files (orm_*.jsonl, prm_*.jsonl) in {}", args.inputs.join(", "));
+    }
+    let mut scores = Vec::new();
+    for f in &files {
+        scores.extend(critics::bench::cua_reward::score_file(f)?);
+    }
+    if args.json || args.format == ScoreFormat::Json {
+        println!("{}", serde_json::to_string_pretty(&scores)?);
+    } else {
+        print!("{}", critics::bench::cua_reward::render(&scores));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 /// `bench run` on GUI-Critic-Test: its rows judged by model critics into test.py's outputs, then
 /// scored as statistic.py scores them.
 fn gui_critic_run(args: &BenchRunArgs, data: &Path, quiet: bool) -> Result<ExitCode> {
@@ -427,7 +531,10 @@ fn gui_critic_run(args: &BenchRunArgs, data: &Path, quiet: bool) -> Result<ExitC
         bail!("{}: GUI-Critic-Test's screenshots are not in its release; give the directory its rows' image paths are under with --images DIR", data.display())
     };
     let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
-    let models = harness::Spec::parse_list(&args.critics)?.iter().map(|s| RowModel::from_spec(s, &backends).map(Arc::new)).collect::<Result<Vec<_>, _>>()?;
+    let Some(specs) = &args.critics else {
+        bail!("GUI-Critic-Test rows carry their own prompt: name the models that answer them with --critics (gpt-4o, gui-critic-r1:URL, ...)")
+    };
+    let models = harness::Spec::parse_list(specs)?.iter().map(|s| RowModel::from_spec(s, &backends).map(Arc::new)).collect::<Result<Vec<_>, _>>()?;
     let out = args.out.clone().unwrap_or_else(|| super::timestamped_dir("bench-runs"));
     let jobs = args.jobs.unwrap_or(8 * cores());
     if jobs == 0 {

@@ -21,6 +21,7 @@
 
 pub mod agent_reward;
 pub mod compare;
+pub mod cua_reward;
 pub mod dataset;
 pub mod gui_critic;
 pub mod gui_critic_run;
