@@ -632,3 +632,90 @@ fn cua_reward_bench_is_judged_from_its_release_layout_and_scored_with_undecided_
     assert_ne!(err.code, 0);
     assert!(err.stderr.contains("a.json, line 2, field `step_num`"), "{}", err.stderr);
 }
+
+/// AgentRewardBench trajectories (release layout, `scripts/make_agent_reward_bench_fixture.py`)
+/// judged by outcome critics over real HTTP, written as judgments its scorer reads, and scored
+/// against the real annotations.csv: the precision on primary labels (Unsure dropped, test split)
+/// equals the one computed here from the judge's rule.
+#[test]
+#[cfg_attr(shared_absent, ignore = "needs ../shared/reference/datasets (absent when built; after adding it, touch build.rs)")]
+fn agent_reward_bench_trajectories_are_judged_into_judgments_its_scorer_reads() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/agent_reward_bench");
+    let annotations = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/datasets/agent-reward-bench");
+    let server = Server::start(|r| {
+        let body = r.json();
+        let user = body["messages"].as_array().unwrap().iter().rev().find(|m| m["role"] == "user").unwrap().clone();
+        let parts = user["content"].as_array().cloned().unwrap_or_default();
+        let text: String = parts.iter().filter_map(|p| p["text"].as_str()).collect();
+        assert!(text.contains("Platform: web browser") && text.contains("Task: Made-up goal"), "{text}");
+        let images = parts.iter().filter(|p| p["type"] == "image_url").count();
+        assert_eq!(images, 3, "the last three screens");
+        let last = text.lines().rfind(|l| l.starts_with("Step ")).unwrap_or("");
+        let yes = last.contains(": send_msg_to_user(");
+        let content = format!("Looked.\nVerification: Has the task been completed? (Yes/No) {}", if yes { "Yes" } else { "No" });
+        Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}))
+    });
+    let sb = Sandbox::new();
+    let judge = format!("openai:fake-judge@{}(key_env=)", server.url("/v1"));
+    let data = fixture.to_string_lossy().to_string();
+    let ran = sb.run(&["-q", "bench", "run", "--data", &data, "--outcome-critic", &format!("{judge},self-report"), "--out", "j", "--no-cache", "--json"]);
+    assert!(server.violations().is_empty(), "{:?}", server.violations());
+    let runs: Value = serde_json::from_str(&ran.expect_code(0).stdout).unwrap();
+    let slug = runs[0]["judge"].as_str().unwrap().to_string();
+    assert_eq!(runs[0]["judged"], 15);
+
+    // Expected: primary labels (first row of a trajectory in file order), Unsure dropped, test split.
+    let mut primary: std::collections::HashMap<(String, String, String), String> = std::collections::HashMap::new();
+    for r in csv::Reader::from_path(annotations.join("annotations.csv")).unwrap().records() {
+        let r = r.unwrap();
+        primary.entry((r[1].to_string(), r[3].to_string(), r[2].to_string())).or_insert_with(|| r[5].to_string());
+    }
+    let mut split = std::collections::HashMap::new();
+    for r in csv::Reader::from_path(annotations.join("splits.csv")).unwrap().records() {
+        let r = r.unwrap();
+        split.insert(r[0].to_string(), r[2].to_string());
+    }
+    let (mut tp, mut fp) = (0u32, 0u32);
+    let mut judged = 0;
+    for bench in std::fs::read_dir(fixture.join("trajectories/cleaned")).unwrap().flatten() {
+        for agent in std::fs::read_dir(bench.path()).unwrap().flatten() {
+            for exp in std::fs::read_dir(agent.path()).unwrap().flatten() {
+                for f in std::fs::read_dir(exp.path()).unwrap().flatten() {
+                    let t = read_json(&f.path());
+                    let task = f.path().file_stem().unwrap().to_string_lossy().to_string();
+                    let key = (bench.file_name().to_string_lossy().to_string(), agent.file_name().to_string_lossy().to_string(), task.clone());
+                    let j = read_json(&sb.path(&format!("j/{}/{}/{slug}/{task}.json", key.0, key.1)));
+                    assert_eq!(j["trajectory_info"]["summary_info"]["cum_reward"], t["summary_info"]["cum_reward"]);
+                    judged += 1;
+                    let claims = t["steps"].as_array().unwrap().iter().filter_map(|s| s["action"].as_str()).last().unwrap().starts_with("send_msg_to_user");
+                    let content = j["response"]["choices"][0]["message"]["content"].as_str().unwrap();
+                    assert!(content.ends_with(if claims { "<success>Successful</success>" } else { "<success>Unsuccessful</success>" }), "{content}");
+                    let label = &primary[&key];
+                    if split.get(&task.replace(".resized", "").replace(".improved", "")).map(String::as_str) != Some("test") || label == "Unsure" {
+                        continue;
+                    }
+                    match (claims, label == "Successful") {
+                        (true, true) => tp += 1,
+                        (true, false) => fp += 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(judged, 15);
+    assert!(tp + fp > 0);
+    let ann = annotations.to_string_lossy().to_string();
+    sb.run(&["-q", "bench", "score", "--benchmark", "agent-reward-bench", "j", "--annotations", &ann, "--out", "s"]).expect_code(0);
+    let metrics = std::fs::read_to_string(sb.path("s/metrics_test.csv")).unwrap();
+    let row = |judge: &str| metrics.lines().find(|l| l.starts_with(&format!("{judge},Overall,All,Success,"))).unwrap_or_else(|| panic!("no overall row for {judge}:\n{metrics}")).to_string();
+    let precision: f64 = row(&slug).split(',').nth(5).unwrap().parse().unwrap();
+    assert!((precision - (100.0 * tp as f64 / (tp + fp) as f64 * 10.0).round() / 10.0).abs() < 1e-9, "{precision} vs {tp}/{}", tp + fp);
+    // self-report reads the same claims from the action texts: the same scores.
+    assert_eq!(row(&slug).split_once(',').unwrap().1, row("self-report").split_once(',').unwrap().1);
+
+    // Resumable: nothing is judged again.
+    let hits = server.hits();
+    sb.run(&["-q", "bench", "run", "--data", &data, "--outcome-critic", &judge, "--out", "j", "--no-cache"]).expect_code(0);
+    assert_eq!(server.hits(), hits);
+}

@@ -317,6 +317,9 @@ fn bench_run(args: BenchRunArgs, quiet: bool) -> Result<ExitCode> {
     if critics::bench::cua_reward::is_release(&data) {
         return cua_reward_run(&args, &data, quiet);
     }
+    if critics::bench::agent_reward_run::is_release(&data) {
+        return agent_reward_run(&args, &data, quiet);
+    }
     if args.outcome_critic.is_some() {
         bail!("--outcome-critic judges trajectories: CUARewardBench (a checkout with data/annotations and data/trajectories), not {}", data.display());
     }
@@ -481,6 +484,48 @@ fn cua_reward_run(args: &BenchRunArgs, data: &Path, quiet: bool) -> Result<ExitC
     let failed: usize = summaries.iter().map(|s| s.failed).sum();
     if failed > 0 {
         eprintln!("{failed} verdict(s) failed after retries; re-running the same command retries them");
+        return Ok(ExitCode::from(1));
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `bench run` on the AgentRewardBench release: its trajectories judged by outcome critics into
+/// judgments in the release layout, which `bench score --benchmark agent-reward-bench` scores.
+fn agent_reward_run(args: &BenchRunArgs, data: &Path, quiet: bool) -> Result<ExitCode> {
+    use critics::bench::agent_reward_run as arb;
+    let Some(list) = &args.outcome_critic else {
+        bail!("{}: AgentRewardBench judges whole trajectories: name outcome critics with --outcome-critic SPECS", data.display())
+    };
+    if args.critics.is_some() {
+        bail!("AgentRewardBench has no step labels: judge it with --outcome-critic, not --critics");
+    }
+    let backends = registry::backends(args.models.config.as_deref(), args.models.no_cache)?;
+    let critics = registry::outcome_critics(list, &backends)?;
+    let trajectories = arb::find(data)?;
+    if trajectories.is_empty() {
+        bail!("{}: no trajectory under trajectories/cleaned/<benchmark>/<agent>/<experiment>/", data.display());
+    }
+    eprintln!("{}: AgentRewardBench, {} trajectories", data.display(), trajectories.len());
+    let out = args.out.clone().unwrap_or_else(|| super::timestamped_dir("bench-runs"));
+    let jobs = args.jobs.unwrap_or(8 * cores());
+    if jobs == 0 {
+        bail!("--jobs must be at least 1");
+    }
+    let bar = Arc::new(Bar::new(quiet, "trajectories"));
+    let summaries = crate::runtime::get()?.block_on(arb::judge(data, &trajectories, &critics, &out, jobs, bar.clone()));
+    bar.0.finish_and_clear();
+    let summaries = summaries?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summaries)?);
+    } else {
+        for s in &summaries {
+            println!("{:<28} judge `{}`: {} judged now, {} done before, {} failed", s.critic, s.judge, s.judged, s.already_done, s.failed);
+        }
+        println!("judgments in {} (score them with `precritic bench score --benchmark agent-reward-bench {} --annotations DIR`)", out.display(), out.display());
+    }
+    let failed: usize = summaries.iter().map(|s| s.failed).sum();
+    if failed > 0 {
+        eprintln!("{failed} judgment(s) failed after retries; re-running the same command retries them");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)

@@ -20,6 +20,7 @@
 //! - [`report`]: an HTML viewer of a benchmark run's outputs.
 
 pub mod agent_reward;
+pub mod agent_reward_run;
 pub mod compare;
 pub mod cua_reward;
 pub mod dataset;
