@@ -338,7 +338,7 @@ fn gui_critic_test_rows_are_judged_as_test_py_judges_them() {
         assert!(content[1]["image_url"]["url"].as_str().unwrap().starts_with("data:image/png;base64,"), "then the screenshot");
         assert_eq!(body["max_tokens"], 2048);
         let decision = text.split("3. Decision:").nth(1).unwrap_or("").split("4. Image").next().unwrap_or("");
-        let score = if decision.contains("swipe") || decision.contains("scroll") { "Incorrect" } else { "Correct" };
+        let score = if body["model"] == "always-correct" || !(decision.contains("swipe") || decision.contains("scroll")) { "Correct" } else { "Incorrect" };
         let answer = format!("<thinking>\n**Observation**: a screen.\n</thinking>\n<score>\n{score}\n</score>\n<suggestion>\nTap Apply.\n</suggestion>");
         Response::json(
             200,
@@ -376,6 +376,19 @@ fn gui_critic_test_rows_are_judged_as_test_py_judges_them() {
     let again = sb.run(&args).expect_code(0);
     let v: Value = serde_json::from_str(&again.stdout).unwrap();
     assert_eq!((v["runs"][0]["judged"].as_u64(), v["runs"][0]["already_done"].as_u64()), (Some(0), Some(36)), "{v}");
+    // A second critic on the same rows, then both side by side with paired tests (`bench report`).
+    let always = format!("openai:always-correct@{}(key_env=)", server.url("/v1"));
+    sb.run(&["bench", "run", "--data", "gct", "--images", "images", "--critics", &always, "--out", "o", "--no-cache", "-q"]).expect_code(0);
+    let t: Value = serde_json::from_str(&sb.run(&["-q", "bench", "report", "o", "--json"]).expect_code(0).stdout).unwrap();
+    assert_eq!(t["benchmarks"], json!(["GUI-Critic-Test"]));
+    let cells: Vec<&Value> = t["cells"].as_object().unwrap().values().map(|c| &c["GUI-Critic-Test"]).collect();
+    assert_eq!(cells.len(), 2);
+    assert!(cells.iter().all(|c| c["n"] == 36));
+    let loser = cells.iter().find(|c| c["best"] == false).unwrap();
+    assert_eq!(loser["versus_best"]["matched"], 36, "paired on the same 36 rows");
+    let gold_correct = kept.iter().filter(|r| !r["solution"].as_str().unwrap().contains("Incorrect")).count() as f64;
+    let always_cell = &t["cells"][harness::spec::slug(&always)]["GUI-Critic-Test"];
+    assert!((always_cell["accuracy"].as_f64().unwrap() - gold_correct / 36.0).abs() < 1e-12, "{always_cell}");
     // A missing screenshot is named before any call.
     std::fs::remove_file(sb.path("images").join(kept[0]["images"][0].as_str().unwrap())).unwrap();
     let missing = sb.run(&["bench", "run", "--data", "gct", "--images", "images", "--critics", &critic, "--out", "o2", "--no-cache", "-q"]);
@@ -653,7 +666,10 @@ fn agent_reward_bench_trajectories_are_judged_into_judgments_its_scorer_reads() 
         let last = text.lines().rfind(|l| l.starts_with("Step ")).unwrap_or("");
         let yes = last.contains(": send_msg_to_user(");
         let content = format!("Looked.\nVerification: Has the task been completed? (Yes/No) {}", if yes { "Yes" } else { "No" });
-        Response::json(200, &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}))
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": content}, "finish_reason": "stop"}], "usage": {"prompt_tokens": 10, "completion_tokens": 5}}),
+        )
     });
     let sb = Sandbox::new();
     let judge = format!("openai:fake-judge@{}(key_env=)", server.url("/v1"));
@@ -687,7 +703,8 @@ fn agent_reward_bench_trajectories_are_judged_into_judgments_its_scorer_reads() 
                     let j = read_json(&sb.path(&format!("j/{}/{}/{slug}/{task}.json", key.0, key.1)));
                     assert_eq!(j["trajectory_info"]["summary_info"]["cum_reward"], t["summary_info"]["cum_reward"]);
                     judged += 1;
-                    let claims = t["steps"].as_array().unwrap().iter().filter_map(|s| s["action"].as_str()).last().unwrap().starts_with("send_msg_to_user");
+                    let claims =
+                        t["steps"].as_array().unwrap().iter().filter_map(|s| s["action"].as_str()).next_back().unwrap().starts_with("send_msg_to_user");
                     let content = j["response"]["choices"][0]["message"]["content"].as_str().unwrap();
                     assert!(content.ends_with(if claims { "<success>Successful</success>" } else { "<success>Unsuccessful</success>" }), "{content}");
                     let label = &primary[&key];
@@ -708,7 +725,13 @@ fn agent_reward_bench_trajectories_are_judged_into_judgments_its_scorer_reads() 
     let ann = annotations.to_string_lossy().to_string();
     sb.run(&["-q", "bench", "score", "--benchmark", "agent-reward-bench", "j", "--annotations", &ann, "--out", "s"]).expect_code(0);
     let metrics = std::fs::read_to_string(sb.path("s/metrics_test.csv")).unwrap();
-    let row = |judge: &str| metrics.lines().find(|l| l.starts_with(&format!("{judge},Overall,All,Success,"))).unwrap_or_else(|| panic!("no overall row for {judge}:\n{metrics}")).to_string();
+    let row = |judge: &str| {
+        metrics
+            .lines()
+            .find(|l| l.starts_with(&format!("{judge},Overall,All,Success,")))
+            .unwrap_or_else(|| panic!("no overall row for {judge}:\n{metrics}"))
+            .to_string()
+    };
     let precision: f64 = row(&slug).split(',').nth(5).unwrap().parse().unwrap();
     assert!((precision - (100.0 * tp as f64 / (tp + fp) as f64 * 10.0).round() / 10.0).abs() < 1e-9, "{precision} vs {tp}/{}", tp + fp);
     // self-report reads the same claims from the action texts: the same scores.
@@ -718,4 +741,40 @@ fn agent_reward_bench_trajectories_are_judged_into_judgments_its_scorer_reads() 
     let hits = server.hits();
     sb.run(&["-q", "bench", "run", "--data", &data, "--outcome-critic", &judge, "--out", "j", "--no-cache"]).expect_code(0);
     assert_eq!(server.hits(), hits);
+}
+
+/// `bench report` over runs of different benchmarks: one table, every critic on every benchmark it
+/// ran, with counts that match each benchmark's own scoring and the best critic's paired tests.
+#[test]
+fn bench_report_compares_critics_across_benchmarks() {
+    let sb = Sandbox::new();
+    sb.run(&["-q", "bench", "run", "--critics", "none,rules,oracle", "--out", "osc"]).expect_code(0);
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/cua_reward_bench");
+    sb.run(&["-q", "bench", "run", "--data", &fixture.to_string_lossy(), "--outcome-critic", "self-report", "--critics", "none", "--out", "cua"])
+        .expect_code(0);
+    let t: Value = serde_json::from_str(&sb.run(&["-q", "bench", "report", "osc", "cua", "--json"]).expect_code(0).stdout).unwrap();
+    let benchmarks: Vec<&str> = t["benchmarks"].as_array().unwrap().iter().map(|b| b.as_str().unwrap()).collect();
+    assert_eq!(benchmarks, ["OS-Critic Bench", "CUARewardBench ORM", "CUARewardBench PRM"]);
+    // The OS-Critic Bench cells are the accuracies `bench score` reports for the same outputs.
+    let scored: Value = serde_json::from_str(&sb.run(&["-q", "bench", "score", "osc", "--format", "json", "--bootstrap", "0"]).expect_code(0).stdout).unwrap();
+    for c in scored["critics"].as_array().unwrap() {
+        let name = c["critic"].as_str().unwrap();
+        let cell = &t["cells"][name]["OS-Critic Bench"];
+        assert!(
+            (cell["accuracy"].as_f64().unwrap() - c["overall"]["metrics"]["accuracy"].as_f64().unwrap()).abs() < 1e-9,
+            "{name}: {cell} vs {}",
+            c["overall"]
+        );
+    }
+    let oracle = &t["cells"]["oracle"]["OS-Critic Bench"];
+    assert_eq!(oracle["best"], true, "{t}");
+    let none = &t["cells"]["none"]["OS-Critic Bench"]["versus_best"];
+    assert_eq!((none["best"].as_str(), none["significant"].as_bool()), (Some("oracle"), Some(true)), "{none}");
+    assert_eq!(none["matched"], oracle["n"]);
+    // CUARewardBench: self-report on ORM alone (best there), `none` on PRM; nobody else.
+    assert_eq!(t["cells"]["self-report"]["CUARewardBench ORM"]["n"], 6);
+    assert!(t["cells"]["self-report"].get("OS-Critic Bench").is_none());
+    assert_eq!(t["cells"]["none"]["CUARewardBench PRM"]["n"], 8);
+    let md = sb.run(&["-q", "bench", "report", "osc", "cua"]).expect_code(0).stdout;
+    assert!(md.contains("| critic | OS-Critic Bench | CUARewardBench ORM | CUARewardBench PRM |") && md.contains("best") && md.contains("rows; open"), "{md}");
 }

@@ -227,8 +227,20 @@ pub(crate) struct ReplayArgs {
 
 #[derive(Debug, Args)]
 pub(crate) struct BenchReportArgs {
-    /// A `bench run` output directory (its critics' critic_merged.jsonl files).
-    pub out: PathBuf,
+    /// `bench run` output directories, of any benchmark (OS-Critic Bench, GUI-Critic-Test,
+    /// CUARewardBench, AgentRewardBench judgments). Each OS-Critic Bench one gets its HTML viewer;
+    /// all of them together, one comparison table.
+    #[arg(required = true)]
+    pub outs: Vec<PathBuf>,
+    /// AgentRewardBench: the directory with its annotations.csv and splits.csv.
+    #[arg(long, value_name = "DIR")]
+    pub annotations: Option<PathBuf>,
+    /// AgentRewardBench: the split compared.
+    #[arg(long, default_value = "test")]
+    pub split: String,
+    /// Print the comparison table as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 pub(crate) fn bench(args: BenchArgs, quiet: bool) -> Result<ExitCode> {
@@ -237,12 +249,28 @@ pub(crate) fn bench(args: BenchArgs, quiet: bool) -> Result<ExitCode> {
         BenchCommand::Score(a) => bench_score(a),
         BenchCommand::Make(a) => bench_make(a),
         BenchCommand::Perf(a) => bench_perf(a, quiet),
-        BenchCommand::Report(a) => {
-            let s = critics::bench::report::write(&a.out)?;
+        BenchCommand::Report(a) => bench_report(a),
+    }
+}
+
+/// `bench report`: the viewer of each OS-Critic Bench output, and one table of every critic on
+/// every benchmark given.
+fn bench_report(args: BenchReportArgs) -> Result<ExitCode> {
+    use critics::bench::table;
+    let columns = table::read(&args.outs, &table::TableOptions { annotations: args.annotations.clone(), split: args.split.clone() })?;
+    for col in columns.iter().filter(|c| c.benchmark == "OS-Critic Bench") {
+        let s = critics::bench::report::write(&col.source)?;
+        if !args.json {
             println!("{} rows; open {}", s.rows, s.page.display());
-            Ok(ExitCode::SUCCESS)
         }
     }
+    let t = table::build(&columns);
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&t)?);
+    } else {
+        println!("\n{}", table::render(&t));
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The benchmark shipped with precritic: `bench/sim` under the working directory, else in the

@@ -100,9 +100,11 @@ pub fn read(root: &Path, t: &TrajectoryFile) -> Result<Trajectory, BenchError> {
     let path = &t.path;
     let text = std::fs::read_to_string(path).map_err(|e| BenchError::io(path, e))?;
     let bad = |field: &str, message: String| BenchError::Row { path: path.clone(), line: 1, field: Some(field.into()), message };
-    let mut v: Value = serde_json::from_str(&text).map_err(|e| BenchError::Row { path: path.clone(), line: e.line(), field: None, message: format!("not JSON: {e}") })?;
+    let mut v: Value =
+        serde_json::from_str(&text).map_err(|e| BenchError::Row { path: path.clone(), line: e.line(), field: None, message: format!("not JSON: {e}") })?;
     let goal = v.get("goal").and_then(Value::as_str).ok_or_else(|| bad("goal", "missing, or not text".into()))?.to_string();
-    let cum_reward = v.pointer("/summary_info/cum_reward").and_then(Value::as_f64).ok_or_else(|| bad("summary_info.cum_reward", "missing, or not a number".into()))?;
+    let cum_reward =
+        v.pointer("/summary_info/cum_reward").and_then(Value::as_f64).ok_or_else(|| bad("summary_info.cum_reward", "missing, or not a number".into()))?;
     let steps = match v.as_object_mut().and_then(|o| o.remove("steps")) {
         Some(Value::Array(s)) => s,
         _ => return Err(bad("steps", "missing, or not a list".into())),
@@ -113,7 +115,8 @@ pub fn read(root: &Path, t: &TrajectoryFile) -> Result<Trajectory, BenchError> {
             actions.push(a.to_string());
         }
         let given = step.get("screenshot_path").and_then(Value::as_str).map(|p| root.join(p)).filter(|p| p.is_file());
-        let screen = given.unwrap_or_else(|| root.join("screenshots").join(&t.benchmark).join(&t.agent).join(&t.task_id).join(format!("screenshot_step_{i}.png")));
+        let screen =
+            given.unwrap_or_else(|| root.join("screenshots").join(&t.benchmark).join(&t.agent).join(&t.task_id).join(format!("screenshot_step_{i}.png")));
         if screen.is_file() {
             screens.push(screen);
         }
@@ -173,7 +176,8 @@ pub async fn judge(
                 done += 1;
                 continue;
             }
-            let (read_all, files, limit, critic, out, judge) = (read_all.clone(), files.clone(), limit.clone(), critic.clone(), out.to_path_buf(), judge.clone());
+            let (read_all, files, limit, critic, out, judge) =
+                (read_all.clone(), files.clone(), limit.clone(), critic.clone(), out.to_path_buf(), judge.clone());
             tasks.spawn(async move {
                 let Ok(_permit) = limit.acquire_owned().await else { return Ok((ci, false)) };
                 let ok = judge_one(&read_all[i], &files[i], critic.as_ref(), &out, &judge).await?;
@@ -223,9 +227,17 @@ async fn judge_one(t: &Trajectory, file: &TrajectoryFile, critic: &dyn OutcomeCr
     for p in &t.screens[t.screens.len().saturating_sub(k)..] {
         screens.push(screenshot(p)?);
     }
-    let task = TaskInfo { id: file.task_id.clone(), platform: Platform::Web, app: file.benchmark.clone(), title: t.goal.clone(), max_steps: None, instruction: None };
+    let task =
+        TaskInfo { id: file.task_id.clone(), platform: Platform::Web, app: file.benchmark.clone(), title: t.goal.clone(), max_steps: None, instruction: None };
     let seed = harness::rng::derive_seed(&["agent-reward-bench", judge, &file.benchmark, &file.agent, &file.task_id]);
-    let ctx = OutcomeContext { task: &task, instruction: &t.goal, platform: Platform::Web, actions: OutcomeActions::Recorded(&t.actions), screenshots: &screens, seed };
+    let ctx = OutcomeContext {
+        task: &task,
+        instruction: &t.goal,
+        platform: Platform::Web,
+        actions: OutcomeActions::Recorded(&t.actions),
+        screenshots: &screens,
+        seed,
+    };
     let answer = match critic.judge_outcome(&ctx).await {
         Ok(a) => a,
         Err(e) => {

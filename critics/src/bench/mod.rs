@@ -32,6 +32,7 @@ pub mod perf;
 pub mod report;
 pub mod run;
 pub mod score;
+pub mod table;
 
 use std::path::{Path, PathBuf};
 
