@@ -32,7 +32,7 @@ use crate::record::Usage;
 use crate::recorded::{finished_episodes, RecordedEpisode};
 use crate::replay::ReplayObserver;
 use crate::rundir::{Manifest, RunDir, SceneRenderers};
-use crate::stats::{AbstainingConfusion, Interval};
+use crate::stats::{AbstainingConfusion, AbstainingMetrics, Interval};
 
 /// The executed actions of the judged trajectory.
 #[derive(Debug, Clone, Copy)]
@@ -179,45 +179,11 @@ pub struct OutcomeSummary {
     pub unscored_rate: Interval,
     /// Against the environment's own scores (success = score 1 is the positive class), on the
     /// episodes it scored; `None` when it scored none.
-    pub against_scores: Option<ScoreAgreement>,
+    pub against_scores: Option<AbstainingMetrics>,
     /// Tokens, calls and cost of every judgement.
     pub usage: Usage,
     /// The judgements file.
     pub output: PathBuf,
-}
-
-/// An outcome critic's confusion against the environment's scores.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct ScoreAgreement {
-    /// The confusion; unreadable answers are undecided.
-    pub confusion: AbstainingConfusion,
-    /// Precision, NPV, recall, specificity, accuracy.
-    pub precision: f64,
-    /// TN / (TN + FN).
-    pub npv: f64,
-    /// TP / positives.
-    pub recall: f64,
-    /// TN / negatives.
-    pub specificity: f64,
-    /// (TP + TN) / all.
-    pub accuracy: f64,
-    /// Wilson intervals of precision, NPV, recall, specificity and accuracy.
-    pub intervals: [Interval; 5],
-}
-
-impl ScoreAgreement {
-    /// From a confusion.
-    pub fn new(confusion: AbstainingConfusion) -> Self {
-        ScoreAgreement {
-            confusion,
-            precision: confusion.precision(),
-            npv: confusion.npv(),
-            recall: confusion.recall(),
-            specificity: confusion.specificity(),
-            accuracy: confusion.accuracy(),
-            intervals: confusion.intervals(),
-        }
-    }
 }
 
 /// `RUN_DIR/outcomes/<critic>.jsonl`.
@@ -258,19 +224,7 @@ pub async fn judge_run(
             Ok(())
         });
     }
-    let mut first_error = None;
-    while let Some(joined) = tasks.join_next().await {
-        let result = joined.unwrap_or_else(|e| Err(Error::Plan(format!("an outcome judgement panicked: {e}"))));
-        if let Err(e) = result {
-            if first_error.is_none() {
-                permits.close();
-                first_error = Some(e);
-            }
-        }
-    }
-    if let Some(e) = first_error {
-        return Err(e);
-    }
+    crate::replay::drain(tasks, &permits, "an outcome judgement").await?;
     drop(log);
     let records = read_records(&out_path)?;
     let summary = summarise(&info.spec, &records, out_path.clone());
@@ -391,7 +345,7 @@ pub fn summarise(critic: &str, records: &[OutcomeRecord], output: PathBuf) -> Ou
         unscored,
         unscored_completed,
         unscored_rate: crate::stats::wilson(unscored_completed, unscored, crate::stats::Z95),
-        against_scores: (confusion.total() > 0).then(|| ScoreAgreement::new(confusion)),
+        against_scores: (confusion.total() > 0).then(|| AbstainingMetrics::of(confusion)),
         usage,
         output,
     }

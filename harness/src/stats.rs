@@ -288,6 +288,45 @@ impl AbstainingConfusion {
     }
 }
 
+/// The metrics of an [`AbstainingConfusion`], as CUARewardBench reports them, with Wilson
+/// intervals (95 %) of the five proportions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AbstainingMetrics {
+    /// The counts.
+    pub confusion: AbstainingConfusion,
+    /// TP / (TP + FP).
+    pub precision: f64,
+    /// TN / (TN + FN).
+    pub npv: f64,
+    /// TP / positives.
+    pub recall: f64,
+    /// TN / negatives.
+    pub specificity: f64,
+    /// (TP + TN) / all.
+    pub accuracy: f64,
+    /// Harmonic mean of precision and recall.
+    #[serde(default)]
+    pub f1: f64,
+    /// Wilson intervals of precision, NPV, recall, specificity and accuracy.
+    pub intervals: [Interval; 5],
+}
+
+impl AbstainingMetrics {
+    /// From a confusion.
+    pub fn of(c: AbstainingConfusion) -> Self {
+        AbstainingMetrics {
+            confusion: c,
+            precision: c.precision(),
+            npv: c.npv(),
+            recall: c.recall(),
+            specificity: c.specificity(),
+            accuracy: c.accuracy(),
+            f1: c.f1(),
+            intervals: c.intervals(),
+        }
+    }
+}
+
 impl std::ops::AddAssign for AbstainingConfusion {
     fn add_assign(&mut self, o: AbstainingConfusion) {
         self.decided += o.decided;

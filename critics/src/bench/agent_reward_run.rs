@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use harness::outcome::{OutcomeActions, OutcomeContext, OutcomeCritic};
-use harness::{Platform, Screenshot, Size, TaskInfo};
+use harness::{Platform, TaskInfo};
 use serde::Serialize;
 use serde_json::{json, Value};
 use tokio::sync::Semaphore;
@@ -50,13 +50,6 @@ pub struct TrajectoryFile {
     pub path: PathBuf,
 }
 
-fn dirs(d: &Path) -> Result<Vec<PathBuf>, BenchError> {
-    let entries = std::fs::read_dir(d).map_err(|e| BenchError::io(d, e))?;
-    let mut out: Vec<PathBuf> = entries.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.is_dir()).collect();
-    out.sort();
-    Ok(out)
-}
-
 fn name(p: &Path) -> String {
     p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default()
 }
@@ -64,9 +57,9 @@ fn name(p: &Path) -> String {
 /// Every trajectory under `root/trajectories/cleaned`, in path order.
 pub fn find(root: &Path) -> Result<Vec<TrajectoryFile>, BenchError> {
     let mut out = Vec::new();
-    for bench in dirs(&root.join("trajectories/cleaned"))? {
-        for agent in dirs(&bench)? {
-            for exp in dirs(&agent)? {
+    for bench in super::sorted_subdirs(&root.join("trajectories/cleaned"))? {
+        for agent in super::sorted_subdirs(&bench)? {
+            for exp in super::sorted_subdirs(&agent)? {
                 let entries = std::fs::read_dir(&exp).map_err(|e| BenchError::io(&exp, e))?;
                 let mut files: Vec<PathBuf> = entries.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "json")).collect();
                 files.sort();
@@ -189,35 +182,16 @@ pub async fn judge(
         summaries.push(JudgeSummary { critic: spec, judge, judged: 0, already_done: done, failed: 0 });
     }
     observer.planned(planned, done_before);
-    let mut first_error = None;
-    while let Some(joined) = tasks.join_next().await {
-        match joined.unwrap_or_else(|e| Err(BenchError::Input { path: out.to_path_buf(), message: format!("a judging task panicked: {e}") })) {
-            Ok((ci, ok)) => {
-                if ok {
-                    summaries[ci].judged += 1;
-                } else {
-                    summaries[ci].failed += 1;
-                }
-                observer.judged(&summaries[ci].critic, ok);
-            }
-            Err(e) => {
-                if first_error.is_none() {
-                    limit.close();
-                    first_error = Some(e);
-                }
-            }
+    super::drain_judgements(tasks, &limit, out, observer.as_ref(), |j, ok| {
+        if ok {
+            summaries[j].judged += 1;
+        } else {
+            summaries[j].failed += 1;
         }
-    }
-    match first_error {
-        Some(e) => Err(e),
-        None => Ok(summaries),
-    }
-}
-
-fn screenshot(path: &Path) -> Result<Screenshot, BenchError> {
-    let png = std::fs::read(path).map_err(|e| BenchError::io(path, e))?;
-    let (w, h) = image::image_dimensions(path).map_err(|e| BenchError::Input { path: path.to_path_buf(), message: format!("not an image: {e}") })?;
-    Ok(Screenshot::from_png(png, Size::new(w, h)))
+        summaries[j].critic.clone()
+    })
+    .await?;
+    Ok(summaries)
 }
 
 /// Judge one trajectory and write its judgment; `Ok(false)` when the call failed.
@@ -225,7 +199,7 @@ async fn judge_one(t: &Trajectory, file: &TrajectoryFile, critic: &dyn OutcomeCr
     let k = critic.max_screenshots().max(1);
     let mut screens = Vec::new();
     for p in &t.screens[t.screens.len().saturating_sub(k)..] {
-        screens.push(screenshot(p)?);
+        screens.push(super::screenshot_file(p)?);
     }
     let task =
         TaskInfo { id: file.task_id.clone(), platform: Platform::Web, app: file.benchmark.clone(), title: t.goal.clone(), max_steps: None, instruction: None };

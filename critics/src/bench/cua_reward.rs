@@ -36,7 +36,7 @@ use std::sync::Arc;
 use harness::jsonl::AppendLog;
 use harness::outcome::{OutcomeActions, OutcomeContext, OutcomeCritic};
 use harness::stats::AbstainingConfusion;
-use harness::{Critic, CriticContext, Observation, Platform, Proposal, RecordedActions, Screenshot, Size, TaskInfo, Usage};
+use harness::{Critic, CriticContext, Observation, Platform, Proposal, RecordedActions, TaskInfo, Usage};
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use tokio::sync::Semaphore;
@@ -186,12 +186,6 @@ pub fn read_actions(dir: &Path) -> Result<Vec<String>, BenchError> {
         out.push(action);
     }
     Ok(out)
-}
-
-fn screenshot(path: &Path) -> Result<Screenshot, BenchError> {
-    let png = std::fs::read(path).map_err(|e| BenchError::io(path, e))?;
-    let (w, h) = image::image_dimensions(path).map_err(|e| BenchError::Input { path: path.to_path_buf(), message: format!("not an image: {e}") })?;
-    Ok(Screenshot::from_png(png, Size::new(w, h)))
 }
 
 /// What a verdict is of.
@@ -355,29 +349,16 @@ pub async fn judge(
         }
     }
     observer.planned(planned, done_before);
-    let mut first_error = None;
-    while let Some(joined) = tasks.join_next().await {
-        match joined.unwrap_or_else(|e| Err(BenchError::Input { path: out.to_path_buf(), message: format!("a judging task panicked: {e}") })) {
-            Ok((ji, ok)) => {
-                if ok {
-                    summaries[ji].judged += 1;
-                } else {
-                    summaries[ji].failed += 1;
-                }
-                observer.judged(&summaries[ji].critic, ok);
-            }
-            Err(e) => {
-                if first_error.is_none() {
-                    limit.close();
-                    first_error = Some(e);
-                }
-            }
+    super::drain_judgements(tasks, &limit, out, observer.as_ref(), |j, ok| {
+        if ok {
+            summaries[j].judged += 1;
+        } else {
+            summaries[j].failed += 1;
         }
-    }
-    match first_error {
-        Some(e) => Err(e),
-        None => Ok(summaries),
-    }
+        summaries[j].critic.clone()
+    })
+    .await?;
+    Ok(summaries)
 }
 
 /// One verdict; `Ok(None)` when the call failed (logged, retried by the next pass).
@@ -413,7 +394,7 @@ async fn judge_one(root: &Path, item: &Item, actions: &[String], judge: &Judge, 
             let k = critic.max_screenshots().max(1);
             let mut screens = Vec::new();
             for n in item.step_num.saturating_sub(k) + 1..=item.step_num {
-                screens.push(screenshot(&dir.join(format!("step_{n}.png")))?);
+                screens.push(super::screenshot_file(&dir.join(format!("step_{n}.png")))?);
             }
             let ctx = OutcomeContext {
                 task: &task,
@@ -441,7 +422,7 @@ async fn judge_one(root: &Path, item: &Item, actions: &[String], judge: &Judge, 
                 verdict.note = Some("step 1: the release has no screen before the first action".into());
                 return Ok(Some(verdict));
             }
-            let shot = screenshot(&dir.join(format!("step_{}.png", n - 1)))?;
+            let shot = super::screenshot_file(&dir.join(format!("step_{}.png", n - 1)))?;
             let observation = Observation { platform: Platform::Desktop, instruction: item.instruction.clone(), screenshot: shot, elements: None };
             let recorded = RecordedActions { history: actions[..n - 1].to_vec(), current: actions[n - 1].clone() };
             let ctx = CriticContext { task: &task, observation: &observation, history: &[], step: n, attempt: 1, seed, label: None, recorded: Some(&recorded) };
@@ -468,29 +449,7 @@ async fn judge_one(root: &Path, item: &Item, actions: &[String], judge: &Judge, 
 }
 
 /// The metrics of one confusion, as CUARewardBench reports them.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Metrics {
-    /// The counts (undecided ones apart).
-    pub confusion: AbstainingConfusion,
-    /// TP / (TP + FP).
-    pub precision: f64,
-    /// TN / (TN + FN).
-    pub npv: f64,
-    /// TP / positives.
-    pub recall: f64,
-    /// TN / negatives.
-    pub specificity: f64,
-    /// Overall accuracy.
-    pub accuracy: f64,
-    /// F1.
-    pub f1: f64,
-}
-
-impl Metrics {
-    fn of(c: AbstainingConfusion) -> Metrics {
-        Metrics { confusion: c, precision: c.precision(), npv: c.npv(), recall: c.recall(), specificity: c.specificity(), accuracy: c.accuracy(), f1: c.f1() }
-    }
-}
+pub type Metrics = harness::stats::AbstainingMetrics;
 
 /// One judge's scores for one kind.
 #[derive(Debug, Clone, Serialize)]

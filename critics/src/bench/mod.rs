@@ -112,3 +112,43 @@ pub struct SkippedRow {
 }
 
 pub use harness::spec::slug;
+
+/// A screenshot file of a benchmark, with its size read from the image.
+pub(crate) fn screenshot_file(path: &Path) -> Result<harness::Screenshot, BenchError> {
+    let png = std::fs::read(path).map_err(|e| BenchError::io(path, e))?;
+    let (w, h) = image::image_dimensions(path).map_err(|e| BenchError::Input { path: path.to_path_buf(), message: format!("not an image: {e}") })?;
+    Ok(harness::Screenshot::from_png(png, harness::Size::new(w, h)))
+}
+
+/// The subdirectories of `dir`, sorted.
+pub(crate) fn sorted_subdirs(dir: &Path) -> Result<Vec<PathBuf>, BenchError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| BenchError::io(dir, e))?;
+    let mut out: Vec<PathBuf> = entries.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.is_dir()).collect();
+    out.sort();
+    Ok(out)
+}
+
+/// Wait for judging tasks that each answer (judge index, whether its call succeeded): `count`
+/// tallies one and returns its judge's name for `observer`. The first error closes `limit`, so
+/// queued tasks end without calling, and is returned once the running ones have finished.
+pub(crate) async fn drain_judgements(
+    mut tasks: tokio::task::JoinSet<Result<(usize, bool), BenchError>>,
+    limit: &tokio::sync::Semaphore,
+    out: &Path,
+    observer: &dyn run::RunObserver,
+    mut count: impl FnMut(usize, bool) -> String,
+) -> Result<(), BenchError> {
+    let mut first_error = None;
+    while let Some(joined) = tasks.join_next().await {
+        match joined.unwrap_or_else(|e| Err(BenchError::Input { path: out.to_path_buf(), message: format!("a judging task panicked: {e}") })) {
+            Ok((judge, ok)) => observer.judged(&count(judge, ok), ok),
+            Err(e) => {
+                if first_error.is_none() {
+                    limit.close();
+                    first_error = Some(e);
+                }
+            }
+        }
+    }
+    first_error.map_or(Ok(()), Err)
+}

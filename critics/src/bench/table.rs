@@ -59,13 +59,6 @@ fn files_named(dir: &Path, keep: &dyn Fn(&str) -> bool) -> Result<Vec<PathBuf>, 
     Ok(out)
 }
 
-fn subdirs(dir: &Path) -> Result<Vec<PathBuf>, BenchError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| BenchError::io(dir, e))?;
-    let mut out: Vec<PathBuf> = entries.filter_map(Result::ok).map(|e| e.path()).filter(|p| p.is_dir()).collect();
-    out.sort();
-    Ok(out)
-}
-
 fn is_gui_output(name: &str) -> bool {
     super::gui_critic::Subset::FILES.iter().any(|(_, f)| f.replace(".jsonl", "_output.jsonl") == name)
 }
@@ -78,8 +71,9 @@ pub fn read(dirs: &[PathBuf], opts: &TableOptions) -> Result<Vec<BenchmarkItems>
             return Err(BenchError::Input { path: dir.clone(), message: "not a directory".into() });
         }
         let verdicts = files_named(dir, &|n| (n.starts_with("orm_") || n.starts_with("prm_")) && n.ends_with(".jsonl"))?;
-        let gui: Vec<PathBuf> = subdirs(dir)?.into_iter().filter(|d| files_named(d, &|n| is_gui_output(n)).is_ok_and(|f| !f.is_empty())).collect();
-        let arb = subdirs(dir)?.iter().any(|d| super::agent_reward::BENCHMARKS.iter().any(|(b, _)| d.file_name().is_some_and(|n| n == *b)));
+        let gui: Vec<PathBuf> =
+            super::sorted_subdirs(dir)?.into_iter().filter(|d| files_named(d, &|n| is_gui_output(n)).is_ok_and(|f| !f.is_empty())).collect();
+        let arb = super::sorted_subdirs(dir)?.iter().any(|d| super::agent_reward::BENCHMARKS.iter().any(|(b, _)| d.file_name().is_some_and(|n| n == *b)));
         if !verdicts.is_empty() {
             out.extend(cua_reward(dir, &verdicts)?);
         } else if !gui.is_empty() {
