@@ -49,6 +49,40 @@ fn local_critic_runs_in_run_replay_and_bench() {
     let manifest = read_json(&sb.path("r/manifest.json"));
     assert!(manifest["critics"].to_string().contains("candle"), "{}", manifest["critics"]);
 
+    // The same model as an outcome critic: two screens of each finished episode in one prompt.
+    let outcome = spec().replace("max_pixels=50176)", "max_pixels=50176, screenshots=2)");
+    sb.run(&[
+        "run",
+        "--tasks",
+        "contacts.add",
+        "--seeds",
+        "1",
+        "--max-steps",
+        "3",
+        "--critics",
+        &critics,
+        "--run-dir",
+        "r",
+        "-q",
+        "--no-cache",
+        "--outcome-critic",
+        &outcome,
+    ])
+    .expect_code(0);
+    let outcomes_dir = sb.path("r/outcomes");
+    let file = std::fs::read_dir(&outcomes_dir).unwrap().flatten().map(|e| e.path()).find(|p| p.extension().is_some_and(|x| x == "jsonl")).unwrap();
+    let records: Vec<Value> = std::fs::read_to_string(&file).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(records.len(), 2, "one judgement per finished episode");
+    for r in &records {
+        let screens = r["screenshots"].as_array().unwrap().len();
+        assert!((1..=2).contains(&screens), "{r}");
+        let u = &r["judgement"]["usage"];
+        assert!(u["input_tokens"].as_u64().unwrap() > 100 * screens as u64, "the prompt holds the screens: {r}");
+        assert!((1..=6).contains(&u["output_tokens"].as_u64().unwrap()), "{r}");
+        assert!(r["judgement"]["prompt"].as_str().unwrap().contains("Has the task been completed?"));
+    }
+    assert_eq!(read_json(&sb.path("r/report.json"))["outcomes"][0]["judged"], 2);
+
     // Replay the recorded proposals with the local critic.
     let rep = sb.run(&["replay", "r", "--critic", &spec(), "--json", "-q"]).expect_code(0);
     let s: Value = serde_json::from_str(&rep.stdout).unwrap();
