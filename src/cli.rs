@@ -12,6 +12,7 @@ use crate::commands::completions::{CompletionsArgs, ManArgs};
 use crate::commands::env::EnvArgs;
 use crate::commands::flywheel::FlywheelArgs;
 use crate::commands::inspect::{CacheArgs, InspectArgs};
+use crate::commands::merge::MergeArgs;
 use crate::commands::perf::PerfArgs;
 use crate::commands::reward::RewardArgs;
 use crate::commands::run::RunArgs;
@@ -49,6 +50,9 @@ pub(crate) enum Command {
     Train(TrainArgs),
     /// Re-render the report of a run directory from its files alone.
     Report(ReportArgs),
+    /// Join the shard directories of one run (`run --shard I/N`) into one run directory, whose
+    /// report is the unsharded run's.
+    Merge(MergeArgs),
     /// List the tasks an environment offers.
     Tasks(TasksArgs),
     /// List the environments, agents and critics precritic can build.

@@ -28,9 +28,9 @@ use crate::component::{CallFault, ComponentError, ComponentInfo, TaskInfo};
 use crate::error::Error;
 use crate::jsonl::AppendLog;
 use crate::observation::{Platform, Screenshot};
+use crate::pass::PassObserver;
 use crate::record::Usage;
 use crate::recorded::{finished_episodes, RecordedEpisode};
-use crate::replay::ReplayObserver;
 use crate::rundir::{Manifest, RunDir, SceneRenderers};
 use crate::stats::{AbstainingConfusion, AbstainingMetrics, Interval};
 
@@ -198,7 +198,7 @@ pub async fn judge_run(
     critic: Arc<dyn OutcomeCritic>,
     renderers: SceneRenderers,
     opts: &OutcomeOptions,
-    observer: Arc<dyn ReplayObserver>,
+    observer: Arc<dyn PassObserver>,
 ) -> Result<OutcomeSummary, Error> {
     let info = critic.info();
     let (events, _) = crate::journal::read(&dir.journal_path())?;
@@ -224,7 +224,7 @@ pub async fn judge_run(
             Ok(())
         });
     }
-    crate::replay::drain(tasks, &permits, "an outcome judgement").await?;
+    crate::pass::drain(tasks, &permits, "an outcome judgement").await?;
     drop(log);
     let records = read_records(&out_path)?;
     let summary = summarise(&info.spec, &records, out_path.clone());

@@ -91,12 +91,13 @@ async fn journaled(s: &Subjects<'_>, sync: bool, dir: &Path, invocation: Invocat
         retry_errored: true,
         render_screenshots: false,
         sync_journal: sync,
+        shard: None,
     };
     let fresh = Manifest {
         format: MANIFEST_FORMAT.into(),
         format_version: MANIFEST_VERSION,
         created: chrono::Utc::now().to_rfc3339(),
-        settings: RunSettings { environment: s.provider.info().spec, loop_config: LoopConfig::default() },
+        settings: RunSettings { environment: s.provider.info().spec, loop_config: LoopConfig::default(), shard: None },
         environment: s.provider.info(),
         tasks: vec![],
         seeds: vec![],

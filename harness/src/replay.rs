@@ -104,15 +104,7 @@ pub struct ReplayOptions {
     pub sync: bool,
 }
 
-/// Progress callbacks.
-pub trait ReplayObserver: Send + Sync {
-    /// `total` attempts to judge, `done` of them judged by an earlier replay.
-    fn planned(&self, _total: usize, _done: usize) {}
-    /// One judged.
-    fn judged(&self) {}
-}
-
-impl ReplayObserver for () {}
+pub use crate::pass::PassObserver as ReplayObserver;
 
 /// What the replay found.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -205,7 +197,7 @@ pub async fn replay(
             Ok(())
         });
     }
-    drain(tasks, &permits, "a replay task").await?;
+    crate::pass::drain(tasks, &permits, "a replay task").await?;
     drop(log);
 
     let (records, _) = read_records(&out_path)?;
@@ -214,21 +206,6 @@ pub async fn replay(
     let text = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Serialize(e.to_string()))?;
     dir.write_atomic(&summary_path, &text)?;
     Ok(summary)
-}
-
-/// Wait for every task; the first error closes `permits` (queued tasks then end without working)
-/// and is returned once the running ones have finished. `what` names a task in a panic's error.
-pub(crate) async fn drain(mut tasks: JoinSet<Result<(), Error>>, permits: &Semaphore, what: &str) -> Result<(), Error> {
-    let mut first_error = None;
-    while let Some(joined) = tasks.join_next().await {
-        if let Err(e) = joined.unwrap_or_else(|e| Err(Error::Plan(format!("{what} panicked: {e}")))) {
-            if first_error.is_none() {
-                permits.close();
-                first_error = Some(e);
-            }
-        }
-    }
-    first_error.map_or(Ok(()), Err)
 }
 
 async fn judge_attempt(

@@ -42,6 +42,9 @@ pub struct RunSettings {
     /// The loop settings.
     #[serde(rename = "loop")]
     pub loop_config: LoopConfig,
+    /// The shard of the plan this directory runs (`run --shard I/N`); `None` for a whole run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<crate::shard::Shard>,
 }
 
 /// One command that wrote into the run directory.
@@ -413,6 +416,10 @@ fn describe_settings_difference(old: &RunSettings, new: &RunSettings) -> String 
     }
     if a.sleep_after_action_ms != b.sleep_after_action_ms {
         diffs.push(format!("sleep after action {} ms here, {} ms now", a.sleep_after_action_ms, b.sleep_after_action_ms));
+    }
+    if old.shard != new.shard {
+        let show = |s: &Option<crate::shard::Shard>| s.map_or("no shard (a whole run)".to_string(), |s| format!("shard {s}"));
+        diffs.push(format!("{} here, {} now", show(&old.shard), show(&new.shard)));
     }
     if diffs.is_empty() {
         "settings differ".into()

@@ -49,6 +49,8 @@ pub struct RunPlan {
     pub render_screenshots: bool,
     /// fsync each journal line and stored file (on unless benchmarking the cost of it).
     pub sync_journal: bool,
+    /// Run only this shard's cells (`run --shard I/N`).
+    pub shard: Option<crate::shard::Shard>,
 }
 
 impl std::fmt::Debug for RunPlan {
@@ -64,14 +66,18 @@ impl std::fmt::Debug for RunPlan {
 }
 
 impl RunPlan {
-    /// Every cell of the grid, task-major (so critics of one task and seed run close together).
+    /// Every cell of the grid (of this shard, when it is one), task-major (so critics of one task
+    /// and seed run close together).
     pub fn cells(&self) -> Vec<CellKey> {
         let mut out = Vec::with_capacity(self.tasks.len() * self.seeds.len() * self.agents.len() * self.critics.len());
         for t in &self.tasks {
             for s in &self.seeds {
                 for a in &self.agents {
                     for c in &self.critics {
-                        out.push(CellKey { task: t.id.clone(), seed: *s, agent: a.info().spec, critic: c.info().spec });
+                        let cell = CellKey { task: t.id.clone(), seed: *s, agent: a.info().spec, critic: c.info().spec };
+                        if self.shard.is_none_or(|sh| sh.contains(&cell)) {
+                            out.push(cell);
+                        }
                     }
                 }
             }

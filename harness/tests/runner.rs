@@ -101,6 +101,7 @@ fn plan(failures: Arc<AtomicUsize>) -> RunPlan {
         retry_errored: true,
         render_screenshots: false,
         sync_journal: false,
+        shard: None,
     }
 }
 
@@ -109,7 +110,7 @@ fn manifest() -> Manifest {
         format: MANIFEST_FORMAT.into(),
         format_version: MANIFEST_VERSION,
         created: "2026-01-01T00:00:00Z".into(),
-        settings: RunSettings { environment: "flaky".into(), loop_config: LoopConfig::default() },
+        settings: RunSettings { environment: "flaky".into(), loop_config: LoopConfig::default(), shard: None },
         environment: ComponentInfo::new("flaky", "test"),
         tasks: vec![],
         seeds: vec![],

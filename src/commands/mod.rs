@@ -5,6 +5,7 @@ pub(crate) mod completions;
 pub(crate) mod env;
 pub(crate) mod flywheel;
 pub(crate) mod inspect;
+pub(crate) mod merge;
 pub(crate) mod perf;
 pub(crate) mod reward;
 pub(crate) mod run;
@@ -80,6 +81,7 @@ pub(crate) fn dispatch(cli: Cli) -> Result<ExitCode> {
         Command::Reward(args) => reward::reward(args, cli.quiet),
         Command::Train(args) => train::train(args, cli.quiet),
         Command::Report(args) => report(args),
+        Command::Merge(args) => merge::merge(args),
         Command::Tasks(args) => tasks(args),
         Command::Components => components(),
         Command::Render(args) => render(args, cli.quiet),

@@ -115,6 +115,12 @@ pub(crate) struct RunArgs {
     /// judge with the environment. Resumable: `RUN_DIR/outcomes/<critic>.jsonl`.
     #[arg(long, value_name = "SPECS")]
     pub outcome_critic: Option<String>,
+    /// Run one shard of the plan: `I/N` (0 ≤ I < N), or `N` with the index from
+    /// `JOB_COMPLETION_INDEX` (a Kubernetes Indexed Job). Cells go to shards by a stable hash of
+    /// task, seed and critic, so N shards are disjoint and complete; give each its own --run-dir
+    /// and join them with `precritic merge`.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     #[command(flatten)]
     pub real: RealEnvArgs,
     #[command(flatten)]
@@ -189,6 +195,10 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
         None => Vec::new(),
     };
     let loop_config = loop_config(args)?;
+    let shard = match &args.shard {
+        Some(s) => Some(harness::shard::Shard::parse(s, std::env::var("JOB_COMPLETION_INDEX").ok().as_deref()).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
     // Real environments: one episode per server; the simulator: one per core.
     let jobs = args.jobs.unwrap_or(built.servers.unwrap_or(cores));
@@ -206,6 +216,7 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
         retry_errored: !args.no_retry_errored,
         render_screenshots: args.render_screenshots,
         sync_journal: true,
+        shard,
     };
     let run_dir = args.run_dir.clone().unwrap_or_else(|| super::timestamped_dir("runs"));
     execute_plan(plan, &env_spec, &run_dir, &outcome_critics, quiet)
@@ -229,6 +240,7 @@ pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, quiet: bool) -> 
         retry_errored: true,
         render_screenshots: false,
         sync_journal: true,
+        shard: None,
     };
     execute_plan(plan, &harness::Spec::parse("sim")?, run_dir, &[], quiet)
 }
@@ -241,7 +253,7 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome
         format: MANIFEST_FORMAT.into(),
         format_version: MANIFEST_VERSION,
         created: chrono::Utc::now().to_rfc3339(),
-        settings: RunSettings { environment: env_spec.to_string(), loop_config: plan.loop_config.clone() },
+        settings: RunSettings { environment: env_spec.to_string(), loop_config: plan.loop_config.clone(), shard: plan.shard },
         environment: plan.environment.info(),
         tasks: vec![],
         seeds: vec![],
