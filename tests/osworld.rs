@@ -95,11 +95,16 @@ const PREFIX: &str = "import pyautogui; import time; pyautogui.FAILSAFE = False;
 
 /// A fake VM server. `die_after`: answer 500 to everything once this many requests came in.
 fn fake_vm(state: Arc<Mutex<Vm>>, die_after: Option<usize>) -> Server {
+    fake_vm_failing(state, die_after, || Response::json(500, &json!({"status": "error", "message": "the VM is gone"})))
+}
+
+/// A fake VM that answers `failure()` to every request from the `after`-th on.
+fn fake_vm_failing(state: Arc<Mutex<Vm>>, after: Option<usize>, failure: fn() -> Response) -> Server {
     let seen = Arc::new(AtomicUsize::new(0));
     Server::start(move |r| {
         let n = seen.fetch_add(1, Ordering::SeqCst);
-        if die_after.is_some_and(|d| n >= d) {
-            return Response::json(500, &json!({"status": "error", "message": "the VM is gone"}));
+        if after.is_some_and(|d| n >= d) {
+            return failure();
         }
         let mut vm = state.lock().unwrap();
         match (r.method.as_str(), r.path.as_str()) {
@@ -434,4 +439,43 @@ fn tasks_list_without_a_vm_and_run_refuses_without_one() {
     let out = sb.run(&["tasks", "--env", "osworld", "--osworld-examples", "evaluation_examples"]);
     assert_ne!(out.code, 0);
     assert!(out.stderr.contains("infeasible.json") && out.stderr.contains("line 2"), "{}", out.stderr);
+}
+
+#[test]
+fn a_vm_call_that_hangs_is_abandoned_and_its_episode_reruns_elsewhere() {
+    if !python_available() {
+        return;
+    }
+    let healthy = Arc::new(Mutex::new(Vm::default()));
+    let hanging = Arc::new(Mutex::new(Vm::default()));
+    // The hanging VM answers its liveness probe, setup and first screenshot, then never again.
+    let a = fake_vm(healthy.clone(), None);
+    let b = fake_vm_failing(hanging.clone(), Some(5), Response::hang);
+    let files = Server::start(|_| Response::raw(200, "text/plain", "input file contents"));
+    let sb = Sandbox::new();
+    write_examples(sb.dir.path(), &files.url("/input.txt"));
+    write_actions(&sb.path("actions.json"));
+    let urls = vec![b.url(""), a.url("")];
+    let mut args = osworld_args(&urls, "run", "actions:actions.json", "none");
+    args.retain(|a| *a != "--seeds" && *a != "1");
+    args.extend(["--tasks", "os/write-file", "--seeds", "0..2", "-j", "2", "--env-call-timeout", "2"]);
+    let started = std::time::Instant::now();
+    let out = sb.command(&args).env("PYTHONPATH", standin()).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "--- stdout\n{stdout}\n--- stderr\n{stderr}");
+    assert!(started.elapsed() < std::time::Duration::from_secs(120), "the hung call did not hold the run");
+    let cells = cells(&sb, "run");
+    assert_eq!(cells.len(), 2);
+    assert!(cells.iter().all(|c| c["status"] == "finished" && c["score"] == 1.0), "{cells:?}");
+    let retried: Vec<&Value> = cells.iter().filter(|c| c["retried_after"].is_string()).collect();
+    assert_eq!(retried.len(), 1, "exactly the episode on the hanging VM was re-run: {cells:?}");
+    let why = retried[0]["retried_after"].as_str().unwrap();
+    assert!(why.contains("did not answer within --env-call-timeout 2 s") && why.contains("abandoned"), "{why}");
+    assert!(stderr.contains("taking the server out of the pool"), "{stderr}");
+    // The abandoned try is in the journal, errored by the environment, before the re-run.
+    let journal = util::journal(&sb.path("run"));
+    let abandoned: Vec<&Value> = journal.iter().filter(|e| e["event"] == "cell_end" && e["status"] == "errored").collect();
+    assert_eq!(abandoned.len(), 1, "{abandoned:?}");
+    assert_eq!(abandoned[0]["error"]["role"], "environment");
+    assert!(healthy.lock().unwrap().executed.iter().any(|c| c == "pyautogui.typewrite('hello')"));
 }

@@ -120,6 +120,8 @@ pub enum FailedRole {
     Critic,
     /// The observer (the journal).
     Journal,
+    /// The runner's own limits: the episode ran past `--episode-timeout`.
+    Runner,
 }
 
 /// An episode that could not finish.

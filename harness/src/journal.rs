@@ -65,6 +65,14 @@ pub struct RoleUsage {
     pub critic: Usage,
 }
 
+impl RoleUsage {
+    /// What one attempt's model calls used: the agent's proposal and, where it judged, the
+    /// critic's critique.
+    pub fn of_attempt(attempt: &Attempt) -> RoleUsage {
+        RoleUsage { agent: attempt.proposal.usage, critic: attempt.critique.as_ref().map(|c| c.usage).unwrap_or_default() }
+    }
+}
+
 impl std::ops::AddAssign for RoleUsage {
     fn add_assign(&mut self, o: RoleUsage) {
         self.agent += o.agent;
@@ -163,35 +171,77 @@ pub enum Event {
         #[serde(default)]
         elapsed_ms: f64,
     },
+    /// The run stopped itself at one of its limits (`--max-error-rate`, `--max-cost`): nothing
+    /// more was scheduled, and tries cut off by the stop have no `cell_end` (a re-run resumes
+    /// them like tries cut off by a crash).
+    RunStopped {
+        /// Wall-clock time (RFC 3339).
+        time: String,
+        /// Which limit, and the figures that reached it.
+        #[serde(flatten)]
+        stop: RunStop,
+        /// Tries still running when the stop came.
+        in_flight: usize,
+        /// Whether those tries were cut off (a spending cap) or left to finish (an error rate).
+        cut_in_flight: bool,
+    },
+}
+
+/// Why a run stopped itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "reason", rename_all = "snake_case")]
+pub enum RunStop {
+    /// The share of this invocation's episodes that errored passed `--max-error-rate`.
+    ErrorRate {
+        /// Episodes of this invocation that errored (after any automatic re-run).
+        errored: usize,
+        /// Episodes of this invocation that ended, finished or errored.
+        ended: usize,
+        /// The limit.
+        max_error_rate: f64,
+        /// Ended episodes needed before the rate is judged.
+        min_episodes: usize,
+    },
+    /// Everything the run directory's tries spent reached `--max-cost`.
+    Cost {
+        /// US dollars spent by every try in the journal when the stop came.
+        spent_usd: f64,
+        /// The limit.
+        max_cost_usd: f64,
+    },
+}
+
+impl std::fmt::Display for RunStop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RunStop::ErrorRate { errored, ended, max_error_rate, .. } => write!(
+                f,
+                "{errored} of {ended} episodes errored ({:.1} %), past --max-error-rate {:.1} %",
+                100.0 * *errored as f64 / (*ended).max(1) as f64,
+                100.0 * max_error_rate
+            ),
+            RunStop::Cost { spent_usd, max_cost_usd } => write!(f, "the run has spent ${spent_usd:.4}, reaching --max-cost ${max_cost_usd:.4}"),
+        }
+    }
 }
 
 impl Event {
-    /// The cell an event belongs to.
-    pub fn cell(&self) -> &CellKey {
+    /// The cell and try an event belongs to; `None` for events of the whole run.
+    pub fn cell_try(&self) -> Option<(&CellKey, u32)> {
         match self {
-            Event::CellStart { cell, .. }
-            | Event::Observation { cell, .. }
-            | Event::Attempt { cell, .. }
-            | Event::Decision { cell, .. }
-            | Event::CellEnd { cell, .. } => cell,
-        }
-    }
-
-    /// The try an event belongs to.
-    pub fn try_no(&self) -> u32 {
-        match self {
-            Event::CellStart { try_no, .. }
-            | Event::Observation { try_no, .. }
-            | Event::Attempt { try_no, .. }
-            | Event::Decision { try_no, .. }
-            | Event::CellEnd { try_no, .. } => *try_no,
+            Event::CellStart { cell, try_no, .. }
+            | Event::Observation { cell, try_no, .. }
+            | Event::Attempt { cell, try_no, .. }
+            | Event::Decision { cell, try_no, .. }
+            | Event::CellEnd { cell, try_no, .. } => Some((cell, *try_no)),
+            Event::RunStopped { .. } => None,
         }
     }
 
     /// Whether the journal must be on disk before the loop goes on: the events that precede an
-    /// action's execution, and the end of a try.
+    /// action's execution, the end of a try, and a stop.
     pub fn is_durable_point(&self) -> bool {
-        matches!(self, Event::Attempt { .. } | Event::Decision { .. } | Event::CellEnd { .. })
+        matches!(self, Event::Attempt { .. } | Event::Decision { .. } | Event::CellEnd { .. } | Event::RunStopped { .. })
     }
 
     /// The executed action, for decisions that execute one.

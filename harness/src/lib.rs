@@ -36,6 +36,7 @@ pub mod geometry;
 pub mod http;
 pub mod journal;
 pub mod jsonl;
+pub mod limits;
 pub mod merge;
 pub mod model;
 pub mod observation;

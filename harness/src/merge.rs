@@ -84,7 +84,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<(RunDir, Manifest, MergeSum
         if torn {
             return Err(err(path, "its journal ends in a torn line (a shard killed mid-write): resume that shard first, then merge"));
         }
-        let mine: HashSet<String> = evs.iter().map(|e| e.cell().to_string()).collect();
+        let mine: HashSet<String> = evs.iter().filter_map(|e| e.cell_try()).map(|(cell, _)| cell.to_string()).collect();
         for cell in &mine {
             if let Some(other) = owner.insert(cell.clone(), path.clone()) {
                 return Err(err(path, format!("holds cell {cell}, as {} does: overlapping shards", other.display())));

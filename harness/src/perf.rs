@@ -91,6 +91,7 @@ async fn journaled(s: &Subjects<'_>, sync: bool, dir: &Path, invocation: Invocat
         retry_errored: true,
         render_screenshots: false,
         sync_journal: sync,
+        limits: crate::limits::RunLimits::default(),
         shard: None,
     };
     let fresh = Manifest {

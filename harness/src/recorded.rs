@@ -71,7 +71,8 @@ pub fn finished_episodes(manifest: &Manifest, events: &[Event]) -> Vec<RecordedE
     let mut index_of: BTreeMap<String, usize> = BTreeMap::new();
     let key = |c: &CellKey| c.to_string();
     for ev in events {
-        let k = (key(ev.cell()), ev.try_no());
+        let Some((cell, try_no)) = ev.cell_try() else { continue };
+        let k = (key(cell), try_no);
         match ev {
             Event::CellStart { .. } => {
                 building.insert(k, BTreeMap::new());
@@ -124,6 +125,7 @@ pub fn finished_episodes(manifest: &Manifest, events: &[Event]) -> Vec<RecordedE
                     }
                 }
             }
+            Event::RunStopped { .. } => {}
         }
     }
     finished.sort_by(|a, b| (&a.cell.task, a.cell.seed, &a.cell.agent, &a.cell.critic).cmp(&(&b.cell.task, b.cell.seed, &b.cell.agent, &b.cell.critic)));

@@ -18,12 +18,13 @@ use tokio::task::JoinSet;
 
 use crate::component::{ComponentError, ErrorClass, TaskInfo};
 use crate::error::Error;
-use crate::journal::{CellKey, CellStatus, Event, Journal, RoleUsage};
+use crate::journal::{CellKey, CellStatus, Event, Journal, RoleUsage, RunStop};
+use crate::limits::{bounded, cuts_in_flight, Monitor, RunLimits, TimedEnvironment};
 use crate::observation::Observation;
 use crate::precritic::{run_episode, EpisodeError, EpisodeObserver, EpisodeSetup, FailedRole, LoopConfig, StepDecision};
 use crate::record::Attempt;
 use crate::rundir::{Invocation, Manifest, RunDir};
-use crate::traits::{Agent, Critic, EnvironmentProvider};
+use crate::traits::{Agent, Critic, Environment, EnvironmentProvider};
 
 /// Everything a run needs, validated.
 #[derive(Clone)]
@@ -51,6 +52,8 @@ pub struct RunPlan {
     pub sync_journal: bool,
     /// Run only this shard's cells (`run --shard I/N`).
     pub shard: Option<crate::shard::Shard>,
+    /// The limits the run polices itself with.
+    pub limits: RunLimits,
 }
 
 impl std::fmt::Debug for RunPlan {
@@ -102,6 +105,7 @@ impl RunPlan {
         if self.loop_config.max_attempts == 0 {
             return Err(Error::Plan("--max-attempts must be at least 1".into()));
         }
+        self.limits.validate()?;
         let mut seen = BTreeSet::new();
         for c in &self.critics {
             if !seen.insert(c.info().spec) {
@@ -156,6 +160,12 @@ pub struct RunOutcome {
     pub finished: usize,
     /// Cells this invocation tried and that errored.
     pub errored: usize,
+    /// Cells whose try a stop cut off (a re-run resumes them).
+    pub cut: usize,
+    /// Cells left unscheduled because the run stopped.
+    pub unscheduled: usize,
+    /// Why the run stopped itself, when it did.
+    pub stopped: Option<RunStop>,
     /// Where a torn journal line was saved, if the journal needed recovery.
     pub recovered_torn_line: Option<PathBuf>,
 }
@@ -163,9 +173,12 @@ pub struct RunOutcome {
 struct JournalObserver<'a> {
     journal: &'a Journal,
     dir: &'a RunDir,
+    monitor: &'a Monitor,
     cell: CellKey,
     try_no: u32,
     render: bool,
+    /// The step under way, for an episode cut off by its time limit.
+    step: usize,
 }
 
 fn journal_err(e: Error) -> ComponentError {
@@ -175,6 +188,7 @@ fn journal_err(e: Error) -> ComponentError {
 #[async_trait]
 impl EpisodeObserver for JournalObserver<'_> {
     async fn observation(&mut self, step: usize, observation: &Observation) -> Result<(), ComponentError> {
+        self.step = step;
         self.dir.store_screenshot(&observation.screenshot, self.render).map_err(journal_err)?;
         let elements = match &observation.elements {
             Some(els) => Some(self.dir.store_elements(els).map_err(journal_err)?),
@@ -186,7 +200,13 @@ impl EpisodeObserver for JournalObserver<'_> {
     }
 
     async fn attempt(&mut self, step: usize, attempt: &Attempt) -> Result<(), ComponentError> {
-        self.journal.append(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) }).map_err(journal_err)
+        self.step = step;
+        self.journal.append(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) }).map_err(journal_err)?;
+        let spent = RoleUsage::of_attempt(attempt);
+        if let Some(stop) = self.monitor.add_spend(spent.agent.cost_usd + spent.critic.cost_usd) {
+            record_stop(self.journal, self.monitor, stop).map_err(journal_err)?;
+        }
+        Ok(())
     }
 
     async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError> {
@@ -207,8 +227,9 @@ impl CellStates {
     pub fn from_events(events: &[Event]) -> Self {
         let mut s = CellStates::default();
         for ev in events {
-            let e = s.last_try.entry(ev.cell().clone()).or_insert(0);
-            *e = (*e).max(ev.try_no());
+            let Some((cell, try_no)) = ev.cell_try() else { continue };
+            let e = s.last_try.entry(cell.clone()).or_insert(0);
+            *e = (*e).max(try_no);
             if let Event::CellEnd { cell, status, .. } = ev {
                 s.last_status.insert(cell.clone(), *status);
                 if *status == CellStatus::Finished {
@@ -247,6 +268,15 @@ pub async fn execute(
     dir.set_sync(plan.sync_journal);
     let (journal, contents) = Journal::open(&dir.journal_path(), plan.sync_journal)?;
     let states = CellStates::from_events(&contents.events);
+    let spent_before: f64 = contents
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Attempt { attempt, .. } => Some(RoleUsage::of_attempt(attempt)),
+            _ => None,
+        })
+        .map(|u| u.agent.cost_usd + u.critic.cost_usd)
+        .sum();
     drop(contents.events);
 
     let cells = plan.cells();
@@ -268,12 +298,13 @@ pub async fn execute(
 
     observer.scheduled(todo.len(), skipped);
     let limit = Arc::new(Semaphore::new(plan.jobs.max(1)));
-    let mut set: JoinSet<Result<CellOutcome, Error>> = JoinSet::new();
-    let mut finished = 0;
-    let mut errored = 0;
-    let mut count = |outcome: &CellOutcome| match outcome.status {
-        CellStatus::Finished => finished += 1,
-        CellStatus::Errored => errored += 1,
+    let mut set: JoinSet<Result<CellEnd, Error>> = JoinSet::new();
+    let (mut finished, mut errored, mut cut, mut not_started) = (0, 0, 0, 0);
+    let mut count = |end: CellEnd| match end {
+        CellEnd::Ended(CellOutcome { status: CellStatus::Finished, .. }) => finished += 1,
+        CellEnd::Ended(CellOutcome { status: CellStatus::Errored, .. }) => errored += 1,
+        CellEnd::Cut => cut += 1,
+        CellEnd::NotStarted => not_started += 1,
     };
 
     let deps = Arc::new(CellDeps {
@@ -286,25 +317,87 @@ pub async fn execute(
         // The run directory's own seed scheme: a resumed older run keeps drawing as it did.
         config: LoopConfig { seed_scheme: manifest.settings.loop_config.seed_scheme, ..plan.loop_config.clone() },
         render: plan.render_screenshots,
+        monitor: Monitor::new(plan.limits.clone(), spent_before),
     });
-    for (cell, try_no) in todo {
-        let permit = limit.clone().acquire_owned().await.map_err(|_| Error::Plan("scheduler closed".into()))?;
+    // A resumed run may already be at its spending cap.
+    if let Some(stop) = deps.monitor.check_spend() {
+        record_stop(&deps.journal, &deps.monitor, stop)?;
+    }
+    let mut scheduled = 0;
+    for (cell, try_no) in todo.iter().cloned() {
+        if deps.monitor.stopped().is_some() {
+            break;
+        }
+        let permit = tokio::select! {
+            biased;
+            () = deps.monitor.wait_stop() => break,
+            permit = limit.clone().acquire_owned() => permit.map_err(|_| Error::Plan("scheduler closed".into()))?,
+        };
+        if deps.monitor.stopped().is_some() {
+            break;
+        }
+        scheduled += 1;
         let (deps, observer) = (deps.clone(), observer.clone());
+        let running = RunningCell::new(&deps);
         set.spawn(async move {
             let _permit = permit;
-            let outcome = run_cell(&cell, try_no, &deps).await?;
-            observer.cell_done(&cell, &outcome);
-            Ok(outcome)
+            let _running = running;
+            let end = run_cell(&cell, try_no, &deps).await?;
+            if let CellEnd::Ended(outcome) = &end {
+                observer.cell_done(&cell, outcome);
+                if let Some(stop) = deps.monitor.episode_ended(outcome.status == CellStatus::Errored) {
+                    record_stop(&deps.journal, &deps.monitor, stop)?;
+                }
+            }
+            Ok(end)
         });
         // Surface a fatal error (the journal cannot be written) before scheduling more work.
         while let Some(done) = set.try_join_next() {
-            count(&done.map_err(|e| Error::Plan(format!("a cell task panicked: {e}")))??);
+            count(done.map_err(|e| Error::Plan(format!("a cell task panicked: {e}")))??);
         }
     }
     while let Some(done) = set.join_next().await {
-        count(&done.map_err(|e| Error::Plan(format!("a cell task panicked: {e}")))??);
+        count(done.map_err(|e| Error::Plan(format!("a cell task panicked: {e}")))??);
     }
-    Ok(RunOutcome { planned: cells.len(), skipped, finished, errored, recovered_torn_line: contents.recovered_torn_line })
+    Ok(RunOutcome {
+        planned: cells.len(),
+        skipped,
+        finished,
+        errored,
+        cut,
+        unscheduled: todo.len() - scheduled + not_started,
+        stopped: deps.monitor.stopped(),
+        recovered_torn_line: contents.recovered_torn_line,
+    })
+}
+
+/// A cell task counted as running from before it is spawned, so a stop's count of tries in
+/// flight includes tries that have not started yet.
+struct RunningCell(Arc<CellDeps>);
+
+impl RunningCell {
+    fn new(deps: &Arc<CellDeps>) -> Self {
+        deps.monitor.enter();
+        RunningCell(deps.clone())
+    }
+}
+
+impl Drop for RunningCell {
+    fn drop(&mut self) {
+        self.0.monitor.leave();
+    }
+}
+
+fn record_stop(journal: &Journal, monitor: &Monitor, stop: RunStop) -> Result<(), Error> {
+    // No try starts between the stop and its line (see `run_try`).
+    let _gate = monitor.start_gate();
+    let cut_in_flight = cuts_in_flight(&stop);
+    let in_flight = monitor.in_flight();
+    tracing::warn!(
+        "stopping the run: {stop}; {}",
+        if cut_in_flight { format!("cutting off the {in_flight} running episode(s)") } else { format!("letting the {in_flight} running episode(s) finish") }
+    );
+    journal.append(&Event::RunStopped { time: chrono::Utc::now().to_rfc3339(), stop, in_flight, cut_in_flight })
 }
 
 /// What every cell of a run shares.
@@ -317,44 +410,131 @@ struct CellDeps {
     provider: Arc<dyn EnvironmentProvider>,
     config: LoopConfig,
     render: bool,
+    monitor: Monitor,
 }
 
-async fn run_cell(cell: &CellKey, try_no: u32, deps: &CellDeps) -> Result<CellOutcome, Error> {
+/// How a cell task ended.
+enum CellEnd {
+    /// Its try ended (after any automatic re-run), finished or errored.
+    Ended(CellOutcome),
+    /// A stop cut its try off.
+    Cut,
+    /// The run stopped before its try began.
+    NotStarted,
+}
+
+/// Run a cell's try, and its automatic re-runs when the environment failed under it.
+async fn run_cell(cell: &CellKey, try_no: u32, deps: &CellDeps) -> Result<CellEnd, Error> {
     let mut try_no = try_no;
     let mut retried_after = None;
     let mut retries_left = deps.provider.episode_retries();
     loop {
-        let (outcome, lost_environment) = run_try(cell, try_no, retried_after.take(), deps).await?;
+        let (outcome, lost_environment) = match run_try(cell, try_no, retried_after.take(), deps).await? {
+            TryEnd::Ended(outcome, lost) => (outcome, lost),
+            TryEnd::Cut => return Ok(CellEnd::Cut),
+            TryEnd::NotStarted => return Ok(CellEnd::NotStarted),
+        };
         match lost_environment {
             // The environment died under the episode: run it again, once, on another instance.
-            Some(error) if retries_left > 0 => {
+            Some(error) if retries_left > 0 && deps.monitor.stopped().is_none_or(|s| !cuts_in_flight(&s)) => {
                 retries_left -= 1;
                 tracing::warn!(cell = %cell, "the environment failed ({error}); retrying the episode on another instance");
                 retried_after = Some(error);
                 try_no += 1;
             }
-            _ => return Ok(outcome),
+            _ => return Ok(CellEnd::Ended(outcome)),
         }
     }
 }
 
-/// One try of a cell; also returns the error when the environment failed transiently.
-async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, deps: &CellDeps) -> Result<(CellOutcome, Option<String>), Error> {
-    let CellDeps { journal, dir, tasks, agents, critics, provider, config, render } = deps;
-    let (render, config) = (*render, config);
+/// How an episode's future ended.
+enum Ended {
+    /// It returned.
+    Returned(Result<crate::precritic::EpisodeSummary, EpisodeError>),
+    /// Its wall-clock limit ran out.
+    TimedOut,
+    /// A stop cut it off.
+    Cut,
+}
+
+/// How one try ended.
+enum TryEnd {
+    /// With a `cell_end`; the error too when the environment failed transiently.
+    Ended(CellOutcome, Option<String>),
+    /// A stop cut it off: no `cell_end`, so a re-run resumes it.
+    Cut,
+    /// The run had stopped: it never began.
+    NotStarted,
+}
+
+/// One try of a cell.
+async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, deps: &CellDeps) -> Result<TryEnd, Error> {
+    let CellDeps { journal, dir, tasks, agents, critics, provider, config, render, monitor } = deps;
+    let (render, config, limits) = (*render, config, monitor.limits());
     let started = Instant::now();
-    journal.append(&Event::CellStart { cell: cell.clone(), try_no, time: chrono::Utc::now().to_rfc3339(), retried_after })?;
+    {
+        // Checked and journaled under the gate a stop is journaled under, so that no try
+        // scheduled before a stop begins after its line. An automatic re-run after a lost
+        // environment belongs to a running episode and goes on (unless the stop cuts).
+        let _gate = monitor.start_gate();
+        if monitor.stopped().is_some_and(|s| retried_after.is_none() || cuts_in_flight(&s)) {
+            return Ok(TryEnd::NotStarted);
+        }
+        journal.append(&Event::CellStart { cell: cell.clone(), try_no, time: chrono::Utc::now().to_rfc3339(), retried_after })?;
+    }
     let (Some(task), Some(agent), Some(critic)) = (tasks.get(&cell.task), agents.get(&cell.agent), critics.get(&cell.critic)) else {
         return Err(Error::Plan(format!("internal: cell {cell} names a component outside the plan")));
     };
-    let mut observer = JournalObserver { journal, dir, cell: cell.clone(), try_no, render };
-    let result = match provider.acquire().await {
+    let mut observer = JournalObserver { journal, dir, monitor, cell: cell.clone(), try_no, render, step: 0 };
+    let acquired = tokio::select! {
+        biased;
+        () = monitor.wait_cut() => return Ok(TryEnd::Cut),
+        env = provider.acquire() => env,
+    };
+    let result = match acquired {
         Err(error) => Err(EpisodeError { role: FailedRole::Environment, step: 0, error }),
         Ok(mut env) => {
+            let mut timed = TimedEnvironment::new(env.as_mut(), limits.env_call);
             let setup = EpisodeSetup { task, seed: cell.seed, config };
-            let r = run_episode(env.as_mut(), agent.as_ref(), critic.as_ref(), setup, &mut observer).await;
-            env.close().await;
-            r
+            let ended = {
+                let episode = bounded(limits.episode, run_episode(&mut timed, agent.as_ref(), critic.as_ref(), setup, &mut observer));
+                tokio::select! {
+                    biased;
+                    () = monitor.wait_cut() => Ended::Cut,
+                    r = episode => r.map_or(Ended::TimedOut, Ended::Returned),
+                }
+            };
+            let step = observer.step;
+            let result = match ended {
+                Ended::Returned(r) => Some(r),
+                Ended::Cut => None,
+                Ended::TimedOut => {
+                    let secs = limits.episode.map(|d| d.as_secs_f64()).unwrap_or_default();
+                    Some(Err(match timed.interrupted_call() {
+                        // Its time ran out waiting on the environment: that instance is suspect.
+                        Some(call) => {
+                            let why = format!(
+                                "the episode ran past --episode-timeout {secs} s waiting on the environment's `{call}` call; the instance was abandoned"
+                            );
+                            timed.abandon(&why);
+                            EpisodeError { role: FailedRole::Environment, step, error: ComponentError::transient(why) }
+                        }
+                        None => EpisodeError {
+                            role: FailedRole::Runner,
+                            step,
+                            error: ComponentError::fatal(format!("the episode ran past --episode-timeout {secs} s")),
+                        },
+                    }))
+                }
+            };
+            if result.is_none() && timed.interrupted_call().is_some() {
+                timed.abandon("a stop cut the episode off during an environment call");
+            }
+            timed.close().await;
+            match result {
+                Some(r) => r,
+                None => return Ok(TryEnd::Cut),
+            }
         }
     };
     let lost_environment = match &result {
@@ -405,5 +585,5 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
         }
     };
     journal.append(&event)?;
-    Ok((outcome, lost_environment))
+    Ok(TryEnd::Ended(outcome, lost_environment))
 }

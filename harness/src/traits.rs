@@ -52,6 +52,11 @@ pub trait Environment: Send {
         None
     }
 
+    /// The runner gave up on a call that did not answer in time (`--env-call-timeout`): this
+    /// instance must not get another episode. Pooled servers leave the pool; `close` still
+    /// follows.
+    fn abandon(&mut self, _why: &str) {}
+
     /// Release the instance (return a VM to its pool). Called once after `evaluate`.
     async fn close(&mut self) {}
 }

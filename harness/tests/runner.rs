@@ -101,6 +101,7 @@ fn plan(failures: Arc<AtomicUsize>) -> RunPlan {
         retry_errored: true,
         render_screenshots: false,
         sync_journal: false,
+        limits: harness::limits::RunLimits::default(),
         shard: None,
     }
 }
@@ -165,4 +166,60 @@ async fn errored_episodes_are_recorded_and_retried_on_the_next_run() {
     let report = harness::report::load(&dir, &m).unwrap();
     assert_eq!(report.run.errored, 0);
     assert_eq!(report.run.tries, 6, "the errored tries stay in the journal");
+}
+
+/// Proposes at once, except on tasks named `slow*`, where it never answers.
+struct StallsOnSlowTasks;
+
+#[async_trait]
+impl Agent for StallsOnSlowTasks {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("stalls", "never answers on slow tasks")
+    }
+    async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
+        if ctx.task.id.starts_with("slow") {
+            std::future::pending::<()>().await;
+        }
+        Finisher.propose(ctx).await
+    }
+}
+
+struct SlowProvider;
+
+#[async_trait]
+impl EnvironmentProvider for SlowProvider {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("flaky", "test environment")
+    }
+    fn tasks(&self) -> Vec<TaskInfo> {
+        vec![task("ok"), task("slow")]
+    }
+    async fn acquire(&self) -> Result<Box<dyn Environment>, ComponentError> {
+        Ok(Box::new(Flaky { failures: Arc::new(AtomicUsize::new(0)), task: String::new() }))
+    }
+}
+
+#[tokio::test]
+async fn an_episode_past_its_time_limit_errors_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (dir, m) = RunDir::open_or_create(&tmp.path().join("r"), &manifest()).unwrap();
+    let dir = Arc::new(dir);
+    let provider = Arc::new(SlowProvider);
+    let plan = RunPlan {
+        tasks: provider.tasks(),
+        environment: provider,
+        agents: vec![Arc::new(StallsOnSlowTasks)],
+        limits: harness::limits::RunLimits { episode: Some(std::time::Duration::from_millis(200)), ..Default::default() },
+        ..plan(Arc::new(AtomicUsize::new(0)))
+    };
+    let out = tokio::time::timeout(std::time::Duration::from_secs(30), execute(&plan, dir.clone(), m, invocation(), Arc::new(Quiet))).await.unwrap().unwrap();
+    assert_eq!((out.planned, out.finished, out.errored), (4, 2, 2));
+    let (_, m) = RunDir::open(dir.root()).unwrap();
+    let report = harness::report::load(&dir, &m).unwrap();
+    let errored: Vec<_> = report.cells.iter().filter(|c| c.status == harness::report::CellState::Errored).collect();
+    assert!(errored.iter().all(|c| c.task == "slow"), "{errored:?}");
+    assert!(
+        errored.iter().all(|c| c.error.as_deref().is_some_and(|e| e.starts_with("Runner failed at step 1") && e.contains("--episode-timeout 0.2 s"))),
+        "{errored:?}"
+    );
 }

@@ -122,12 +122,65 @@ pub(crate) struct RunArgs {
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
     #[command(flatten)]
+    pub limits: LimitArgs,
+    #[command(flatten)]
     pub real: RealEnvArgs,
     #[command(flatten)]
     pub models: ModelArgs,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Limits the run polices itself with (each stop is recorded in the journal and the report, and a
+/// re-run resumes).
+#[derive(Debug, Args)]
+pub(crate) struct LimitArgs {
+    /// Wall-clock limit per episode, in seconds: a longer one ends as errored (and, when its time
+    /// ran out waiting on the environment, that instance is abandoned and the episode re-run on
+    /// another, as for a VM that died).
+    #[arg(long, value_name = "SECS")]
+    pub episode_timeout: Option<f64>,
+    /// Wall-clock limit per environment call (reset, step, evaluate), in seconds: a call past it
+    /// is abandoned, its VM or emulator leaves the pool, and the episode re-runs on another.
+    #[arg(long, value_name = "SECS")]
+    pub env_call_timeout: Option<f64>,
+    /// Stop scheduling new episodes when more than this share of this invocation's ended
+    /// episodes errored (0.5 = half), judged once --error-rate-min-episodes ended; running
+    /// episodes finish.
+    #[arg(long, value_name = "SHARE")]
+    pub max_error_rate: Option<f64>,
+    /// Ended episodes needed before --max-error-rate is judged.
+    #[arg(long, value_name = "N", default_value_t = harness::limits::DEFAULT_ERROR_RATE_MIN_EPISODES)]
+    pub error_rate_min_episodes: usize,
+    /// Stop when everything the run directory's tries spent (by the price table) reaches this
+    /// many US dollars: nothing new is scheduled and running episodes are cut off at their next
+    /// model call or step (they resume when the command is re-run with a higher cap).
+    #[arg(long, value_name = "USD")]
+    pub max_cost: Option<f64>,
+}
+
+impl LimitArgs {
+    pub(crate) fn limits(&self) -> Result<harness::limits::RunLimits> {
+        let seconds = |flag: &str, v: Option<f64>| -> Result<Option<std::time::Duration>> {
+            v.map(|s| {
+                std::time::Duration::try_from_secs_f64(s)
+                    .ok()
+                    .filter(|d| !d.is_zero())
+                    .with_context(|| format!("{flag} must be a positive number of seconds, not {s}"))
+            })
+            .transpose()
+        };
+        let limits = harness::limits::RunLimits {
+            episode: seconds("--episode-timeout", self.episode_timeout)?,
+            env_call: seconds("--env-call-timeout", self.env_call_timeout)?,
+            max_error_rate: self.max_error_rate,
+            error_rate_min_episodes: self.error_rate_min_episodes,
+            max_cost_usd: self.max_cost,
+        };
+        limits.validate()?;
+        Ok(limits)
+    }
 }
 
 /// The precritic version and git revision, for manifests.
@@ -217,6 +270,7 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
         render_screenshots: args.render_screenshots,
         sync_journal: true,
         shard,
+        limits: args.limits.limits()?,
     };
     let run_dir = args.run_dir.clone().unwrap_or_else(|| super::timestamped_dir("runs"));
     execute_plan(plan, &env_spec, &run_dir, &outcome_critics, quiet)
@@ -241,6 +295,7 @@ pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, quiet: bool) -> 
         render_screenshots: false,
         sync_journal: true,
         shard: None,
+        limits: harness::limits::RunLimits::default(),
     };
     execute_plan(plan, &harness::Spec::parse("sim")?, run_dir, &[], quiet)
 }
@@ -357,6 +412,15 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
                 dir.root().display()
             );
         }
+    }
+    if let Some(stop) = &outcome.stopped {
+        eprintln!(
+            "the run stopped at a limit: {stop}; {} episode(s) cut off, {} not started (re-running the same command{} resumes)",
+            outcome.cut,
+            outcome.unscheduled,
+            if matches!(stop, harness::journal::RunStop::Cost { .. }) { " with a higher --max-cost" } else { "" }
+        );
+        return Ok(ExitCode::from(3));
     }
     let errored_now = report.run.errored;
     if errored_now > 0 {

@@ -292,6 +292,12 @@ impl AndroidWorldEnv {
 
 #[async_trait]
 impl Environment for AndroidWorldEnv {
+    fn abandon(&mut self, why: &str) {
+        self.lease.mark_dead(why);
+        // Tearing down on a server that stopped answering would only hang again.
+        self.initialized = false;
+    }
+
     async fn reset(&mut self, task: &TaskInfo, _seed: u64) -> Result<Observation, ComponentError> {
         self.said_status = false;
         let client = self.client();

@@ -269,6 +269,10 @@ impl OsWorldEnv {
 
 #[async_trait]
 impl Environment for OsWorldEnv {
+    fn abandon(&mut self, why: &str) {
+        self.lease.mark_dead(why);
+    }
+
     async fn reset(&mut self, task: &TaskInfo, _seed: u64) -> Result<Observation, ComponentError> {
         let t = self.shared.tasks.get(&task.id).cloned().ok_or_else(|| ComponentError::fatal(format!("OSWorld has no task `{}`", task.id)))?;
         self.task = Some(t.clone());

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 pub mod render;
 
-pub use render::{render_csv, render_markdown, summary_table, write};
+pub use render::{render_csv, render_markdown, render_stop, summary_table, write};
 
 use crate::journal::{CellKey, CellStatus, Event, RoleUsage};
 use crate::record::{Decision, ErrorType, StepOutcome, StopReason, Verdict};
@@ -79,10 +79,29 @@ pub struct RunSummary {
     pub retried: usize,
     /// Usage of every try ever made.
     pub spent: RoleUsage,
+    /// Every time the run stopped itself at a limit (`--max-error-rate`, `--max-cost`), oldest
+    /// first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub stops: Vec<StopRecord>,
     /// Failed tries of model calls over every try, by kind (`rate_limited`, `server_error`, …):
     /// what the run went through, including calls that succeeded in the end.
     #[serde(default)]
     pub faults: BTreeMap<String, u64>,
+}
+
+/// A stop at a limit, as the journal recorded it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StopRecord {
+    /// When (RFC 3339).
+    pub time: String,
+    /// The stop in words.
+    pub reason: String,
+    /// The limit and its figures.
+    pub stop: crate::journal::RunStop,
+    /// Tries running when it came.
+    pub in_flight: usize,
+    /// Whether they were cut off (and resume on the next invocation) or left to finish.
+    pub cut_in_flight: bool,
 }
 
 /// The paired comparison of a group with its baseline.
@@ -347,12 +366,25 @@ struct EndInfo {
 /// Build the report from a manifest and the journal's events.
 pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     let mut tries: BTreeMap<(CellKey, u32), TryAgg> = BTreeMap::new();
+    let mut stops = Vec::new();
     for ev in events {
-        let agg = tries.entry((ev.cell().clone(), ev.try_no())).or_default();
+        let Some((cell, try_no)) = ev.cell_try() else {
+            if let Event::RunStopped { time, stop, in_flight, cut_in_flight } = ev {
+                stops.push(StopRecord {
+                    time: time.clone(),
+                    reason: stop.to_string(),
+                    stop: stop.clone(),
+                    in_flight: *in_flight,
+                    cut_in_flight: *cut_in_flight,
+                });
+            }
+            continue;
+        };
+        let agg = tries.entry((cell.clone(), try_no)).or_default();
         match ev {
             Event::Attempt { attempt, .. } => {
                 agg.attempts += 1;
-                agg.usage.agent += attempt.proposal.usage;
+                agg.usage += RoleUsage::of_attempt(attempt);
                 for f in attempt.faults() {
                     *agg.faults.entry(f.kind.name().to_string()).or_default() += 1;
                 }
@@ -361,22 +393,14 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
                     Decision::Unparseable => agg.unparseable_proposals += 1,
                     Decision::Errored => {}
                     _ if attempt.critique.is_none() && attempt.error.is_some() => agg.critic_failures += 1,
-                    _ if abstained => {
-                        agg.abstained += 1;
-                        if let Some(c) = &attempt.critique {
-                            agg.usage.critic += c.usage;
-                        }
-                    }
+                    _ if abstained => agg.abstained += 1,
                     d => {
                         agg.judged += 1;
                         if d == Decision::Rejected {
                             agg.rejected += 1;
                         }
-                        if let Some(c) = &attempt.critique {
-                            agg.usage.critic += c.usage;
-                            if c.verdict == Verdict::Unparseable {
-                                agg.unparseable_verdicts += 1;
-                            }
+                        if attempt.critique.as_ref().is_some_and(|c| c.verdict == Verdict::Unparseable) {
+                            agg.unparseable_verdicts += 1;
                         }
                         if let Some(l) = &attempt.label {
                             agg.labels.push((d == Decision::Rejected, !l.acceptable, l.error));
@@ -402,7 +426,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
                 });
             }
             Event::CellStart { retried_after, .. } => agg.retried_after = retried_after.clone(),
-            Event::Observation { .. } => {}
+            Event::Observation { .. } | Event::RunStopped { .. } => {}
         }
     }
 
@@ -633,6 +657,7 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
         tries: tries.len(),
         retried: cells.iter().filter(|c| c.retried_after.is_some()).count(),
         spent: spent_total,
+        stops,
         faults: faults_total,
     };
     Report { run, groups, tasks: task_rows, cells, outcomes: Vec::new() }

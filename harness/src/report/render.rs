@@ -100,6 +100,21 @@ pub fn summary_table(report: &Report) -> String {
     s
 }
 
+/// One stop at a limit, in a sentence.
+pub fn render_stop(stop: &super::StopRecord) -> String {
+    format!(
+        "**Stopped at a limit** ({}): {}; {} episode(s) were running and {}. Re-running the same command{} resumes the run.",
+        stop.time,
+        stop.reason,
+        stop.in_flight,
+        if stop.cut_in_flight { "were cut off (they resume on the next run)" } else { "were left to finish" },
+        match stop.stop {
+            crate::journal::RunStop::Cost { .. } => " with a higher --max-cost",
+            crate::journal::RunStop::ErrorRate { .. } => " (after fixing the cause)",
+        }
+    )
+}
+
 /// The full Markdown report.
 pub fn render_markdown(report: &Report) -> String {
     let r = &report.run;
@@ -121,6 +136,9 @@ pub fn render_markdown(report: &Report) -> String {
         r.tries,
         if r.retried > 0 { format!(" · {} re-run on another server after theirs failed", r.retried) } else { String::new() }
     );
+    for stop in &r.stops {
+        let _ = writeln!(s, "{}\n", render_stop(stop));
+    }
     let _ = writeln!(s, "## Success rate with the pre-critic loop\n");
     s.push_str(&summary_table(report));
     s.push_str(
