@@ -11,8 +11,8 @@ use util::{journal, outcomes, read_json, Sandbox};
 
 const GRID: &[&str] = &["run", "--tasks", "contacts.*,settings.*,files.*", "--seeds", "2", "--sleep-after-action", "0.02", "-q"];
 
-fn grid_args(dir: &str) -> Vec<&str> {
-    GRID.iter().copied().chain(["--run-dir", dir]).collect()
+fn grid_args<'a>(dir: &'a str, jobs: &'a str) -> Vec<&'a str> {
+    GRID.iter().copied().chain(["--run-dir", dir, "-j", jobs]).collect()
 }
 
 fn finished_cells(events: &[serde_json::Value]) -> Vec<String> {
@@ -21,6 +21,19 @@ fn finished_cells(events: &[serde_json::Value]) -> Vec<String> {
 
 #[test]
 fn kill_nine_then_resume_equals_an_uninterrupted_run() {
+    kill_nine_then_resume(2);
+}
+
+/// Many episodes at once share the journal's syncs (group commit); a kill still loses nothing and
+/// duplicates nothing.
+#[test]
+fn kill_nine_of_a_concurrent_run_then_resume_equals_an_uninterrupted_run() {
+    kill_nine_then_resume(32);
+}
+
+fn kill_nine_then_resume(jobs: usize) {
+    let jobs = jobs.to_string();
+    let grid_args = |dir| grid_args(dir, &jobs);
     let sb = Sandbox::new();
     sb.run(&grid_args("whole")).expect_code(0);
     let whole = read_json(&sb.path("whole/report.json"));

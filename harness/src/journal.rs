@@ -1,4 +1,5 @@
-//! The run journal: an append-only JSONL file of everything that happened, fsync'd per event.
+//! The run journal: an append-only JSONL file of everything that happened, synced at every point
+//! that precedes an action.
 //!
 //! One line per event ([`Event`]). Each cell's execution is a *try*: `cell_start`, then its
 //! `observation`/`attempt`/`decision` events, then `cell_end`. A killed run leaves a try without
@@ -8,7 +9,8 @@
 //! Crash safety: each line is written with a single `write`. Lines that record a decision —
 //! `attempt`, `decision`, `cell_end` — are `fdatasync`ed before the loop goes on, which also makes
 //! every earlier line of the file durable; `cell_start` and `observation` lines ride on the next
-//! sync. So an action never executes before its attempt is on disk, and at most the last line can
+//! sync. Under group commit ([`Durability::GroupCommit`], the runner's default) the episodes
+//! waiting at one moment share one `fdatasync`; the guarantee is the same. So an action never executes before its attempt is on disk, and at most the last line can
 //! be torn. Opening a journal whose last line is torn moves that
 //! line to `journal.jsonl.torn.<n>` beside it (never silently dropped; see [`crate::jsonl`]) and truncates the journal to its
 //! last complete line. Any other bad line is an error naming the file and line.
@@ -275,12 +277,44 @@ pub struct JournalContents {
     pub recovered_torn_line: Option<PathBuf>,
 }
 
+/// How the journal reaches the disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Durability {
+    /// Never synced (benchmarks of the cost of syncing only: a crash can lose any line).
+    Off,
+    /// Each durable point syncs by itself (one `fdatasync` per attempt, decision and end).
+    EachEvent,
+    /// Durable points wait for a shared `fdatasync` (group commit): the same guarantee — nothing
+    /// executes before its line is on disk — with one sync for all the episodes waiting at once.
+    #[default]
+    GroupCommit,
+}
+
 impl Journal {
     /// Open (creating if needed) the journal at `path` for appending, after recovering a torn last
     /// line. Returns the journal and everything already in it.
     pub fn open(path: &Path, sync: bool) -> Result<(Journal, JournalContents), Error> {
-        let (log, existing) = AppendLog::open(path, sync, |n, s| parse_line(path, n, s))?;
+        Self::open_with(path, if sync { Durability::EachEvent } else { Durability::Off })
+    }
+
+    /// [`Journal::open`] with a choice of [`Durability`].
+    pub fn open_with(path: &Path, durability: Durability) -> Result<(Journal, JournalContents), Error> {
+        let (mut log, existing) = AppendLog::open(path, durability != Durability::Off, |n, s| parse_line(path, n, s))?;
+        if durability == Durability::GroupCommit {
+            log.enable_group_commit()?;
+        }
         Ok((Journal { log }, JournalContents { events: existing.records, recovered_torn_line: existing.recovered_torn_line }))
+    }
+
+    /// `fdatasync` calls made so far.
+    pub fn syncs(&self) -> u64 {
+        self.log.syncs()
+    }
+
+    /// Append one event; a durable point is on disk when the future resolves (shared with other
+    /// appends under group commit).
+    pub async fn append_async(&self, event: &Event) -> Result<(), Error> {
+        self.log.append_async(&Line { v: JOURNAL_VERSION, event }, event.is_durable_point()).await
     }
 
     /// The journal's path.

@@ -1,6 +1,8 @@
 //! Measuring the loop and the runner (`precritic perf`): the bare pre-critic loop with no
-//! journal, then the runner with its journal without and with durability, each as steps per
-//! second and as the cost per step relative to the bare loop measured in the same process.
+//! journal, then the runner with its journal without and with durability, one episode at a time
+//! and many at once (a sync per durable point against group commit), each as steps per second,
+//! as the cost per step relative to the bare loop measured in the same process, and as journal
+//! syncs per step.
 //! Whoever calls it supplies the components (the simulator, the scripted agent and `none` in
 //! the binary), so this measures the harness's own overhead and nothing of theirs twice.
 
@@ -13,6 +15,7 @@ use serde::Serialize;
 
 use crate::component::{ComponentError, TaskInfo};
 use crate::error::Error;
+use crate::journal::Durability;
 use crate::precritic::{EpisodeObserver, EpisodeSetup, LoopConfig, StepDecision};
 use crate::record::Attempt;
 use crate::rundir::{Invocation, Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
@@ -44,6 +47,8 @@ pub struct Measurement {
     pub steps_per_second: f64,
     /// Time per step relative to the bare loop (1.0 = as fast).
     pub cost_ratio: f64,
+    /// Journal `fdatasync` calls per step, for the journaled runs that sync.
+    pub syncs_per_step: Option<f64>,
 }
 
 /// What to measure with.
@@ -79,7 +84,13 @@ async fn bare_loop(s: &Subjects<'_>) -> Result<u64, Error> {
     Ok(steps)
 }
 
-async fn journaled(s: &Subjects<'_>, sync: bool, dir: &Path, invocation: Invocation) -> Result<u64, Error> {
+/// What a journaled run measured.
+struct Journaled {
+    steps: u64,
+    syncs: u64,
+}
+
+async fn journaled(s: &Subjects<'_>, durability: Durability, jobs: usize, dir: &Path, invocation: Invocation) -> Result<Journaled, Error> {
     let plan = RunPlan {
         environment: s.provider.clone(),
         tasks: s.tasks.to_vec(),
@@ -87,10 +98,10 @@ async fn journaled(s: &Subjects<'_>, sync: bool, dir: &Path, invocation: Invocat
         agents: vec![s.agent.clone()],
         critics: vec![s.critic.clone()],
         loop_config: LoopConfig::default(),
-        jobs: 1,
+        jobs,
         retry_errored: true,
         render_screenshots: false,
-        sync_journal: sync,
+        durability,
         limits: crate::limits::RunLimits::default(),
         shard: None,
     };
@@ -108,31 +119,45 @@ async fn journaled(s: &Subjects<'_>, sync: bool, dir: &Path, invocation: Invocat
     };
     let (rd, manifest) = RunDir::open_or_create(dir, &fresh)?;
     let rd = Arc::new(rd);
-    execute(&plan, rd.clone(), manifest, invocation, Arc::new(Quiet)).await?;
+    let outcome = execute(&plan, rd.clone(), manifest, invocation, Arc::new(Quiet)).await?;
     let report = crate::report::load(&rd, &RunDir::open(dir)?.1)?;
-    Ok(report.groups.iter().map(|g| g.steps).sum())
+    Ok(Journaled { steps: report.groups.iter().map(|g| g.steps).sum(), syncs: outcome.journal_syncs })
 }
 
-/// The bare loop, then the runner without and with durability, in scratch directories under
-/// `scratch`; `invocation` is recorded in their manifests.
-pub async fn measure(s: &Subjects<'_>, scratch: &Path, invocation: &Invocation) -> Result<Vec<Measurement>, Error> {
+/// The bare loop, then the runner without and with durability, one episode at a time, then
+/// `concurrent` episodes at once with a sync per durable point against group commit — in scratch
+/// directories under `scratch`; `invocation` is recorded in their manifests.
+pub async fn measure(s: &Subjects<'_>, scratch: &Path, invocation: &Invocation, concurrent: usize) -> Result<Vec<Measurement>, Error> {
     let t = Instant::now();
     let steps = bare_loop(s).await?;
     let base = t.elapsed().as_secs_f64();
     let base_per_step = base / steps.max(1) as f64;
     let name = format!("loop ({} + {} + {}, no journal)", s.provider.info().spec, s.agent.info().spec, s.critic.info().spec);
-    let mut out = vec![Measurement { name, steps, seconds: base, steps_per_second: steps as f64 / base, cost_ratio: 1.0 }];
-    for (name, sync) in [("runner + journal, durability off", false), ("runner + journal, fsync before every action (the default)", true)] {
-        let dir = scratch.join(if sync { "fsync" } else { "nosync" });
+    let mut out = vec![Measurement { name, steps, seconds: base, steps_per_second: steps as f64 / base, cost_ratio: 1.0, syncs_per_step: None }];
+    let runs = [
+        ("runner + journal, durability off", Durability::Off, 1, "nosync"),
+        ("runner + journal, fdatasync per durable point", Durability::EachEvent, 1, "fsync"),
+        ("runner + journal, group commit (the default)", Durability::GroupCommit, 1, "group"),
+    ];
+    let concurrent_runs = [
+        (format!("{concurrent} concurrent, fdatasync per durable point"), Durability::EachEvent, "fsync-concurrent"),
+        (format!("{concurrent} concurrent, group commit (the default)"), Durability::GroupCommit, "group-concurrent"),
+    ];
+    let all = runs
+        .iter()
+        .map(|(n, d, j, dir)| (n.to_string(), *d, *j, *dir))
+        .chain(concurrent_runs.iter().map(|(n, d, dir)| (n.clone(), *d, concurrent.max(1), *dir)));
+    for (name, durability, jobs, folder) in all {
         let t = Instant::now();
-        let steps = journaled(s, sync, &dir, invocation.clone()).await?;
+        let run = journaled(s, durability, jobs, &scratch.join(folder), invocation.clone()).await?;
         let secs = t.elapsed().as_secs_f64();
         out.push(Measurement {
-            name: name.into(),
-            steps,
+            name,
+            steps: run.steps,
             seconds: secs,
-            steps_per_second: steps as f64 / secs,
-            cost_ratio: (secs / steps.max(1) as f64) / base_per_step,
+            steps_per_second: run.steps as f64 / secs,
+            cost_ratio: (secs / run.steps.max(1) as f64) / base_per_step,
+            syncs_per_step: (durability != Durability::Off).then(|| run.syncs as f64 / run.steps.max(1) as f64),
         });
     }
     Ok(out)

@@ -18,7 +18,7 @@ use tokio::task::JoinSet;
 
 use crate::component::{ComponentError, ErrorClass, TaskInfo};
 use crate::error::Error;
-use crate::journal::{CellKey, CellStatus, Event, Journal, RoleUsage, RunStop};
+use crate::journal::{CellKey, CellStatus, Durability, Event, Journal, RoleUsage, RunStop};
 use crate::limits::{bounded, cuts_in_flight, Monitor, RunLimits, TimedEnvironment};
 use crate::observation::Observation;
 use crate::precritic::{run_episode, EpisodeError, EpisodeObserver, EpisodeSetup, FailedRole, LoopConfig, StepDecision};
@@ -48,8 +48,8 @@ pub struct RunPlan {
     /// Render every screenshot to PNG during the run (otherwise scenes are stored and rendered on
     /// demand).
     pub render_screenshots: bool,
-    /// fsync each journal line and stored file (on unless benchmarking the cost of it).
-    pub sync_journal: bool,
+    /// How the journal reaches the disk (group commit unless benchmarking the cost of syncing).
+    pub durability: Durability,
     /// Run only this shard's cells (`run --shard I/N`).
     pub shard: Option<crate::shard::Shard>,
     /// The limits the run polices itself with.
@@ -166,6 +166,8 @@ pub struct RunOutcome {
     pub unscheduled: usize,
     /// Why the run stopped itself, when it did.
     pub stopped: Option<RunStop>,
+    /// `fdatasync` calls the journal made.
+    pub journal_syncs: u64,
     /// Where a torn journal line was saved, if the journal needed recovery.
     pub recovered_torn_line: Option<PathBuf>,
 }
@@ -195,13 +197,17 @@ impl EpisodeObserver for JournalObserver<'_> {
             None => None,
         };
         self.journal
-            .append(&Event::Observation { cell: self.cell.clone(), try_no: self.try_no, step, screenshot: observation.screenshot.reference(), elements })
+            .append_async(&Event::Observation { cell: self.cell.clone(), try_no: self.try_no, step, screenshot: observation.screenshot.reference(), elements })
+            .await
             .map_err(journal_err)
     }
 
     async fn attempt(&mut self, step: usize, attempt: &Attempt) -> Result<(), ComponentError> {
         self.step = step;
-        self.journal.append(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) }).map_err(journal_err)?;
+        self.journal
+            .append_async(&Event::Attempt { cell: self.cell.clone(), try_no: self.try_no, step, attempt: Box::new(attempt.clone()) })
+            .await
+            .map_err(journal_err)?;
         let spent = RoleUsage::of_attempt(attempt);
         if let Some(stop) = self.monitor.add_spend(spent.agent.cost_usd + spent.critic.cost_usd) {
             record_stop(self.journal, self.monitor, stop).map_err(journal_err)?;
@@ -210,7 +216,7 @@ impl EpisodeObserver for JournalObserver<'_> {
     }
 
     async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError> {
-        self.journal.append(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() }).map_err(journal_err)
+        self.journal.append_async(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() }).await.map_err(journal_err)
     }
 }
 
@@ -265,8 +271,8 @@ pub async fn execute(
     observer: Arc<dyn RunObserver>,
 ) -> Result<RunOutcome, Error> {
     plan.validate()?;
-    dir.set_sync(plan.sync_journal);
-    let (journal, contents) = Journal::open(&dir.journal_path(), plan.sync_journal)?;
+    dir.set_sync(plan.durability != Durability::Off);
+    let (journal, contents) = Journal::open_with(&dir.journal_path(), plan.durability)?;
     let states = CellStates::from_events(&contents.events);
     let spent_before: f64 = contents
         .events
@@ -367,6 +373,7 @@ pub async fn execute(
         cut,
         unscheduled: todo.len() - scheduled + not_started,
         stopped: deps.monitor.stopped(),
+        journal_syncs: deps.journal.syncs(),
         recovered_torn_line: contents.recovered_torn_line,
     })
 }
@@ -584,6 +591,6 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
             )
         }
     };
-    journal.append(&event)?;
+    journal.append_async(&event).await?;
     Ok(TryEnd::Ended(outcome, lost_environment))
 }

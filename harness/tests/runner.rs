@@ -100,7 +100,7 @@ fn plan(failures: Arc<AtomicUsize>) -> RunPlan {
         jobs: 2,
         retry_errored: true,
         render_screenshots: false,
-        sync_journal: false,
+        durability: harness::journal::Durability::Off,
         limits: harness::limits::RunLimits::default(),
         shard: None,
     }

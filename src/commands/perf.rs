@@ -21,6 +21,10 @@ pub(crate) struct PerfArgs {
     /// Seeds to play (as for `run`).
     #[arg(long, default_value = "2")]
     pub seeds: String,
+    /// Episodes at once for the concurrent journal measurements (a sync per durable point against
+    /// group commit).
+    #[arg(long, default_value_t = 256)]
+    pub concurrent: usize,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -47,7 +51,7 @@ pub(crate) fn perf(args: PerfArgs) -> Result<ExitCode> {
         tasks: &tasks,
         seeds: &seeds,
     };
-    let measurements = rt.block_on(harness::perf::measure(&subjects, scratch.path(), &invocation()))?;
+    let measurements = rt.block_on(harness::perf::measure(&subjects, scratch.path(), &invocation(), args.concurrent))?;
     let render = rt.block_on(envs::sim::render_cost(&tasks)).map_err(|e| anyhow::anyhow!("{}", e.message))?;
     let report = PerfReport {
         episodes: tasks.len() * seeds.len(),
@@ -58,10 +62,11 @@ pub(crate) fn perf(args: PerfArgs) -> Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!("{} episodes ({} tasks x {} seeds), one thread\n", report.episodes, tasks.len(), seeds.len());
-    println!("| measurement | steps | seconds | steps/s | cost per step vs loop |\n|---|---:|---:|---:|---:|");
+    println!("{} episodes ({} tasks x {} seeds)\n", report.episodes, tasks.len(), seeds.len());
+    println!("| measurement | steps | seconds | steps/s | cost per step vs loop | syncs per step |\n|---|---:|---:|---:|---:|---:|");
     for m in &report.measurements {
-        println!("| {} | {} | {:.3} | {:.0} | {:.2}x |", m.name, m.steps, m.seconds, m.steps_per_second, m.cost_ratio);
+        let syncs = m.syncs_per_step.map_or_else(|| "-".to_string(), |x| format!("{x:.3}"));
+        println!("| {} | {} | {:.3} | {:.0} | {:.2}x | {syncs} |", m.name, m.steps, m.seconds, m.steps_per_second, m.cost_ratio);
     }
     println!("\n| rendering a screenshot to PNG | ms |\n|---|---:|");
     for (p, ms) in &report.render_ms_per_screenshot {

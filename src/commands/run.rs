@@ -268,7 +268,7 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
         jobs,
         retry_errored: !args.no_retry_errored,
         render_screenshots: args.render_screenshots,
-        sync_journal: true,
+        durability: harness::journal::Durability::GroupCommit,
         shard,
         limits: args.limits.limits()?,
     };
@@ -293,7 +293,7 @@ pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, quiet: bool) -> 
         jobs: cores,
         retry_errored: true,
         render_screenshots: false,
-        sync_journal: true,
+        durability: harness::journal::Durability::GroupCommit,
         shard: None,
         limits: harness::limits::RunLimits::default(),
     };
