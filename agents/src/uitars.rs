@@ -438,6 +438,10 @@ impl Agent for UiTarsAgent {
         )
     }
 
+    fn history_screenshots(&self) -> usize {
+        self.history
+    }
+
     async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
         let obs = ctx.observation;
         let n = ctx.history.len();

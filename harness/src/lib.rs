@@ -32,6 +32,7 @@ pub mod action;
 pub mod component;
 pub mod episode;
 pub mod error;
+pub mod fleet;
 pub mod geometry;
 pub mod http;
 pub mod journal;

@@ -90,7 +90,14 @@ struct Shared {
 
 enum ScreenshotData {
     Png(Vec<u8>),
-    Scene { kind: &'static str, scene: Vec<u8>, render: SceneRenderer, png: OnceLock<Result<Vec<u8>, String>> },
+    /// The pixels were let go: the screenshot left the history window every component reads.
+    Released,
+    Scene {
+        kind: &'static str,
+        scene: Vec<u8>,
+        render: SceneRenderer,
+        png: OnceLock<Result<Vec<u8>, String>>,
+    },
 }
 
 fn shared(content: ScreenshotData) -> Arc<Shared> {
@@ -139,10 +146,25 @@ impl Screenshot {
         self.size
     }
 
+    /// The same id and size without the pixels (or anything prepared from them), for history
+    /// entries older than any component reads: an episode's memory stays bounded however long it
+    /// runs.
+    pub fn released(&self) -> Screenshot {
+        Screenshot { id: self.id.clone(), size: self.size, data: shared(ScreenshotData::Released) }
+    }
+
+    /// True for a [`Screenshot::released`] one.
+    pub fn is_released(&self) -> bool {
+        matches!(self.data.content, ScreenshotData::Released)
+    }
+
     /// The PNG bytes, rendering the scene on first call.
     pub fn png(&self) -> Result<&[u8], String> {
         match &self.data.content {
             ScreenshotData::Png(b) => Ok(b),
+            ScreenshotData::Released => {
+                Err(format!("screenshot {} was released from memory: it is older than the history screenshots the agent and critic said they read", self.id))
+            }
             ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene)) {
                 Ok(b) => Ok(b),
                 Err(e) => Err(e.clone()),
@@ -154,6 +176,7 @@ impl Screenshot {
     pub fn is_rendered(&self) -> bool {
         match &self.data.content {
             ScreenshotData::Png(_) => true,
+            ScreenshotData::Released => false,
             ScreenshotData::Scene { png, .. } => matches!(png.get(), Some(Ok(_))),
         }
     }
@@ -161,7 +184,7 @@ impl Screenshot {
     /// The scene kind and description, for screenshots that were described rather than captured.
     pub fn scene(&self) -> Option<(&'static str, &[u8])> {
         match &self.data.content {
-            ScreenshotData::Png(_) => None,
+            ScreenshotData::Png(_) | ScreenshotData::Released => None,
             ScreenshotData::Scene { kind, scene, .. } => Some((kind, scene)),
         }
     }

@@ -217,6 +217,11 @@ pub async fn run_episode(
             screenshot: obs.screenshot.clone(),
             after: transition.observation.screenshot.reference(),
         });
+        // The entry that just left the window the agent and critic read gives its pixels back.
+        let keep = agent.history_screenshots().max(critic.history_screenshots());
+        if let Some(old) = history.len().checked_sub(keep.saturating_add(1)).and_then(|i| history.get_mut(i)) {
+            old.screenshot = old.screenshot.released();
+        }
         obs = transition.observation;
         if config.sleep_after_action_ms > 0 {
             tokio::time::sleep(Duration::from_millis(config.sleep_after_action_ms)).await;

@@ -141,6 +141,8 @@ pub trait RunObserver: Send + Sync {
     fn scheduled(&self, _to_run: usize, _already_done: usize) {}
     /// A cell's try finished or errored.
     fn cell_done(&self, _cell: &CellKey, _outcome: &CellOutcome) {}
+    /// A step's decision is on disk (its action executes next).
+    fn step_done(&self, _cell: &CellKey) {}
 }
 
 /// An observer that does nothing.
@@ -174,6 +176,7 @@ pub struct RunOutcome {
 
 struct JournalObserver<'a> {
     journal: &'a Journal,
+    run_observer: &'a dyn RunObserver,
     dir: &'a RunDir,
     monitor: &'a Monitor,
     cell: CellKey,
@@ -216,7 +219,9 @@ impl EpisodeObserver for JournalObserver<'_> {
     }
 
     async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError> {
-        self.journal.append_async(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() }).await.map_err(journal_err)
+        self.journal.append_async(&Event::Decision { cell: self.cell.clone(), try_no: self.try_no, decision: decision.clone() }).await.map_err(journal_err)?;
+        self.run_observer.step_done(&self.cell);
+        Ok(())
     }
 }
 
@@ -324,6 +329,7 @@ pub async fn execute(
         config: LoopConfig { seed_scheme: manifest.settings.loop_config.seed_scheme, ..plan.loop_config.clone() },
         render: plan.render_screenshots,
         monitor: Monitor::new(plan.limits.clone(), spent_before),
+        observer: observer.clone(),
     });
     // A resumed run may already be at its spending cap.
     if let Some(stop) = deps.monitor.check_spend() {
@@ -418,6 +424,7 @@ struct CellDeps {
     config: LoopConfig,
     render: bool,
     monitor: Monitor,
+    observer: Arc<dyn RunObserver>,
 }
 
 /// How a cell task ended.
@@ -476,7 +483,7 @@ enum TryEnd {
 
 /// One try of a cell.
 async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, deps: &CellDeps) -> Result<TryEnd, Error> {
-    let CellDeps { journal, dir, tasks, agents, critics, provider, config, render, monitor } = deps;
+    let CellDeps { journal, dir, tasks, agents, critics, provider, config, render, monitor, observer: run_observer } = deps;
     let (render, config, limits) = (*render, config, monitor.limits());
     let started = Instant::now();
     {
@@ -492,7 +499,7 @@ async fn run_try(cell: &CellKey, try_no: u32, retried_after: Option<String>, dep
     let (Some(task), Some(agent), Some(critic)) = (tasks.get(&cell.task), agents.get(&cell.agent), critics.get(&cell.critic)) else {
         return Err(Error::Plan(format!("internal: cell {cell} names a component outside the plan")));
     };
-    let mut observer = JournalObserver { journal, dir, monitor, cell: cell.clone(), try_no, render, step: 0 };
+    let mut observer = JournalObserver { journal, run_observer: run_observer.as_ref(), dir, monitor, cell: cell.clone(), try_no, render, step: 0 };
     let acquired = tokio::select! {
         biased;
         () = monitor.wait_cut() => return Ok(TryEnd::Cut),

@@ -147,6 +147,13 @@ pub trait Agent: Send + Sync {
 
     /// Propose the next action.
     async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError>;
+
+    /// How many of the most recent history entries' screenshots it reads (UI-TARS: its
+    /// `history` window). Older ones are released from memory, so a long episode's memory stays
+    /// bounded; the default keeps them all.
+    fn history_screenshots(&self) -> usize {
+        usize::MAX
+    }
 }
 
 /// Actions as a dataset stores them (strings in the critic's coordinate space), for drivers that
@@ -201,5 +208,11 @@ pub trait Critic: Send + Sync {
     /// benchmark outputs); `None` for critics that send none.
     fn prompt(&self, _ctx: &CriticContext<'_>, _proposal: &Proposal) -> Option<Result<Vec<crate::model::ChatMessage>, ComponentError>> {
         None
+    }
+
+    /// How many of the most recent history entries' screenshots it reads; the default, 0, is the
+    /// paper's critics, which judge the current screen with the history as text.
+    fn history_screenshots(&self) -> usize {
+        0
     }
 }

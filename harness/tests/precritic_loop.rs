@@ -437,3 +437,40 @@ async fn an_instruction_only_task_ends_unscored_without_evaluation() {
     let summary = harness::run_episode(&mut env, &agent, &critic, setup, &mut Recorder(rec.clone())).await.unwrap();
     assert_eq!((summary.score, summary.steps, summary.stop_reason), (None, 2, StopReason::Terminated));
 }
+
+/// Clicks five times, then stops; reads two history screenshots and checks what it is shown.
+struct WindowedAgent {
+    seen: Mutex<Vec<Vec<bool>>>,
+}
+
+#[async_trait]
+impl Agent for WindowedAgent {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("windowed", "reads two history screenshots")
+    }
+    async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
+        self.seen.lock().unwrap().push(ctx.history.iter().map(|h| h.screenshot.png().is_ok()).collect());
+        Ok(if ctx.history.len() < 5 { p(click(1.0)) } else { p(stop()) })
+    }
+    fn history_screenshots(&self) -> usize {
+        2
+    }
+}
+
+#[tokio::test]
+async fn history_screenshots_past_the_window_the_components_read_are_released() {
+    let agent = WindowedAgent { seen: Mutex::new(vec![]) };
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
+    let t = TaskInfo { max_steps: Some(10), ..task() };
+    let config = LoopConfig::default();
+    let setup = EpisodeSetup { task: &t, seed: 1, config: &config };
+    harness::run_episode(&mut env, &agent, &QueueCritic::new(vec![], Privilege::None), setup, &mut Recorder(rec)).await.unwrap();
+    let seen = agent.seen.into_inner().unwrap();
+    assert_eq!(seen.len(), 6);
+    for (step, pixels) in seen.iter().enumerate() {
+        let kept = pixels.iter().rev().take_while(|p| **p).count();
+        assert_eq!(kept, step.min(2), "step {}: the last two history screenshots keep their pixels: {pixels:?}", step + 1);
+        assert!(pixels.iter().rev().skip(2).all(|p| !p), "step {}: older ones are released: {pixels:?}", step + 1);
+    }
+}

@@ -3,6 +3,7 @@
 pub(crate) mod bench;
 pub(crate) mod completions;
 pub(crate) mod env;
+pub(crate) mod fleet;
 pub(crate) mod flywheel;
 pub(crate) mod inspect;
 pub(crate) mod merge;

@@ -9,12 +9,26 @@ use serde::Serialize;
 
 use super::run::invocation;
 use super::{parse_seeds, select_tasks};
-use clap::Args;
+use clap::{Args, Subcommand};
+
+/// `perf fleet`: one coordinator against loopback servers at fleet scale.
+#[derive(Debug, Subcommand)]
+pub(crate) enum FleetCommand {
+    /// Hundreds of concurrent OSWorld episodes against loopback VM and model servers (in another
+    /// process): steps/s against Little's law, the coordinator's CPU per step, memory, sockets.
+    Fleet(super::fleet::FleetArgs),
+    /// The loopback servers `perf fleet` starts (internal).
+    #[command(hide = true)]
+    FleetServe(super::fleet::ServeArgs),
+}
 
 // ---- flags ----
 
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub(crate) struct PerfArgs {
+    #[command(subcommand)]
+    pub fleet: Option<FleetCommand>,
     /// Tasks to play (as for `run`).
     #[arg(long, default_value = "all")]
     pub tasks: String,
@@ -38,6 +52,11 @@ struct PerfReport {
 }
 
 pub(crate) fn perf(args: PerfArgs) -> Result<ExitCode> {
+    match args.fleet {
+        Some(FleetCommand::Fleet(a)) => return super::fleet::fleet(a),
+        Some(FleetCommand::FleetServe(a)) => return super::fleet::serve(a),
+        None => {}
+    }
     let tasks = select_tasks(envs::sim::tasks(), &args.tasks, None)?;
     let seeds = parse_seeds(&args.seeds)?;
     let rt = crate::runtime::get()?;

@@ -11,6 +11,7 @@
 pub mod a11y;
 pub mod client;
 pub mod layout;
+pub mod loopback;
 pub mod pyautogui;
 pub mod setup;
 pub mod sidecar;

@@ -12,6 +12,7 @@ pub mod backends;
 pub mod cache;
 pub mod client;
 pub mod image;
+pub mod loopback;
 pub mod price;
 pub mod wire;
 

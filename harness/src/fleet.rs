@@ -1,0 +1,260 @@
+//! What the fleet benchmark (`precritic perf fleet`) measures of one coordinator: steps per second
+//! in the steady part of a time-bounded run against Little's law (concurrency over the step's
+//! latency), the coordinator process's CPU per step, its resident memory and open sockets over
+//! time, the bytes its run directory grows by per step, and the spread of step times. Whoever runs
+//! it supplies the run (components talking to loopback servers in another process, so that the
+//! servers' CPU is not the coordinator's); this module only watches and sums up.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::journal::CellKey;
+use crate::runner::{CellOutcome, RunObserver};
+
+/// Records when each step's decision reached the journal, per cell.
+#[derive(Debug)]
+pub struct StepProbe {
+    start: Instant,
+    steps: Mutex<Vec<f64>>,
+    last_by_cell: Mutex<HashMap<String, f64>>,
+    step_times: Mutex<Vec<f64>>,
+    errored: Mutex<u64>,
+}
+
+impl StepProbe {
+    /// A probe whose clock starts now.
+    pub fn new() -> StepProbe {
+        StepProbe {
+            start: Instant::now(),
+            steps: Mutex::new(Vec::new()),
+            last_by_cell: Mutex::new(HashMap::new()),
+            step_times: Mutex::new(Vec::new()),
+            errored: Mutex::new(0),
+        }
+    }
+
+    /// Seconds since the probe started.
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+        m.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Steps whose decision came within `[from, to)` seconds.
+    pub fn steps_between(&self, from: f64, to: f64) -> usize {
+        Self::lock(&self.steps).iter().filter(|t| **t >= from && **t < to).count()
+    }
+
+    /// Steps so far.
+    pub fn steps(&self) -> usize {
+        Self::lock(&self.steps).len()
+    }
+
+    /// Times between one cell's consecutive decisions, sorted.
+    pub fn step_times(&self) -> Vec<f64> {
+        let mut v = Self::lock(&self.step_times).clone();
+        v.sort_by(f64::total_cmp);
+        v
+    }
+
+    /// Episodes that errored.
+    pub fn errored(&self) -> u64 {
+        *Self::lock(&self.errored)
+    }
+}
+
+impl Default for StepProbe {
+    fn default() -> Self {
+        StepProbe::new()
+    }
+}
+
+impl RunObserver for StepProbe {
+    fn step_done(&self, cell: &CellKey) {
+        let t = self.elapsed();
+        Self::lock(&self.steps).push(t);
+        let previous = Self::lock(&self.last_by_cell).insert(cell.to_string(), t);
+        if let Some(p) = previous {
+            Self::lock(&self.step_times).push(t - p);
+        }
+    }
+
+    fn cell_done(&self, _cell: &CellKey, outcome: &CellOutcome) {
+        if outcome.status == crate::journal::CellStatus::Errored {
+            *Self::lock(&self.errored) += 1;
+        }
+    }
+}
+
+/// One look at the coordinator process.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ProcessSample {
+    /// Seconds since the run began.
+    pub at: f64,
+    /// CPU seconds the process used so far (user + system, all threads).
+    pub cpu_seconds: f64,
+    /// Resident memory, bytes.
+    pub rss_bytes: u64,
+    /// Open sockets.
+    pub sockets: usize,
+}
+
+/// Sample this process from `/proc/self` (Linux); `None` elsewhere.
+pub fn sample_process(at: f64) -> Option<ProcessSample> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name, which sits in parentheses and may hold spaces.
+    let rest = stat.rsplit_once(')')?.1;
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the whole line, 11 and 12 after the name.
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let rss_kb: u64 = status.lines().find_map(|l| l.strip_prefix("VmRSS:"))?.split_whitespace().next()?.parse().ok()?;
+    let sockets = std::fs::read_dir("/proc/self/fd")
+        .ok()?
+        .flatten()
+        .filter(|e| std::fs::read_link(e.path()).is_ok_and(|t| t.to_string_lossy().starts_with("socket:")))
+        .count();
+    // Linux reports CPU time in USER_HZ ticks, 100 per second on every architecture it supports.
+    Some(ProcessSample { at, cpu_seconds: ticks / 100.0, rss_bytes: rss_kb * 1024, sockets })
+}
+
+/// Bytes under `dir`.
+pub fn bytes_under(dir: &Path) -> u64 {
+    let Ok(entries) = std::fs::read_dir(dir) else { return 0 };
+    entries
+        .flatten()
+        .map(|e| match e.file_type() {
+            Ok(t) if t.is_dir() => bytes_under(&e.path()),
+            Ok(_) => e.metadata().map(|m| m.len()).unwrap_or(0),
+            Err(_) => 0,
+        })
+        .sum()
+}
+
+/// One concurrency level of the benchmark.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FleetRow {
+    /// Episodes at once.
+    pub concurrent: usize,
+    /// The injected latency of one step (agent, critic, action, settle, screenshot), seconds.
+    pub step_latency_s: f64,
+    /// Little's law: concurrency over step latency.
+    pub ideal_steps_per_s: f64,
+    /// Steps per second over the steady window.
+    pub steps_per_s: f64,
+    /// `steps_per_s / ideal_steps_per_s`.
+    pub share_of_ideal: f64,
+    /// Coordinator CPU per step over the steady window, milliseconds.
+    pub cpu_ms_per_step: f64,
+    /// Coordinator CPU over the steady window, in cores.
+    pub cpu_cores: f64,
+    /// Resident memory at the start of the steady window, MB.
+    pub rss_start_mb: f64,
+    /// Resident memory at the end, MB.
+    pub rss_end_mb: f64,
+    /// Peak resident memory, MB.
+    pub rss_peak_mb: f64,
+    /// Peak open sockets.
+    pub sockets_peak: usize,
+    /// Run-directory bytes per step.
+    pub bytes_per_step: f64,
+    /// Median time between one episode's decisions, seconds.
+    pub step_time_p50_s: f64,
+    /// 99th percentile of it.
+    pub step_time_p99_s: f64,
+    /// Steps in the whole run.
+    pub steps: usize,
+    /// Episodes that errored (0 expected).
+    pub errored: u64,
+    /// The steady window, seconds from the start.
+    pub window_s: (f64, f64),
+}
+
+/// The `q` quantile of sorted values (nearest rank).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i]
+}
+
+/// Sum up a run: `samples` in time order, the steady window `[from, to)`.
+pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samples: &[ProcessSample], window: (f64, f64), run_dir_bytes: u64) -> FleetRow {
+    let (from, to) = window;
+    let steps_in_window = probe.steps_between(from, to);
+    let span = (to - from).max(1e-9);
+    let steps_per_s = steps_in_window as f64 / span;
+    let ideal = concurrent as f64 / step_latency_s.max(1e-9);
+    let at_or_before = |t: f64| samples.iter().rev().find(|s| s.at <= t).or(samples.first()).copied();
+    let (start, end) = (at_or_before(from), at_or_before(to));
+    let (cpu, rss_start, rss_end, sample_span) = match (start, end) {
+        (Some(a), Some(b)) => (b.cpu_seconds - a.cpu_seconds, a.rss_bytes, b.rss_bytes, (b.at - a.at).max(1e-9)),
+        _ => (f64::NAN, 0, 0, span),
+    };
+    let steps_in_samples = match (start, end) {
+        (Some(a), Some(b)) => probe.steps_between(a.at, b.at),
+        _ => steps_in_window,
+    };
+    let times = probe.step_times();
+    let mb = |b: u64| b as f64 / 1e6;
+    let steps = probe.steps();
+    FleetRow {
+        concurrent,
+        step_latency_s,
+        ideal_steps_per_s: ideal,
+        steps_per_s,
+        share_of_ideal: steps_per_s / ideal,
+        cpu_ms_per_step: 1000.0 * cpu / steps_in_samples.max(1) as f64,
+        cpu_cores: cpu / sample_span,
+        rss_start_mb: mb(rss_start),
+        rss_end_mb: mb(rss_end),
+        rss_peak_mb: mb(samples.iter().map(|s| s.rss_bytes).max().unwrap_or(0)),
+        sockets_peak: samples.iter().map(|s| s.sockets).max().unwrap_or(0),
+        bytes_per_step: run_dir_bytes as f64 / steps.max(1) as f64,
+        step_time_p50_s: quantile(&times, 0.5),
+        step_time_p99_s: quantile(&times, 0.99),
+        steps,
+        errored: probe.errored(),
+        window_s: window,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_can_be_sampled() {
+        let s = sample_process(0.0).expect("/proc/self on Linux");
+        assert!(s.rss_bytes > 1_000_000 && s.cpu_seconds >= 0.0);
+    }
+
+    #[test]
+    fn a_probe_counts_steps_and_step_times_per_cell() {
+        let probe = StepProbe::new();
+        let cell = |t: &str| CellKey { task: t.into(), seed: 0, agent: "a".into(), critic: "c".into() };
+        probe.step_done(&cell("x"));
+        probe.step_done(&cell("y"));
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        probe.step_done(&cell("x"));
+        assert_eq!(probe.steps(), 3);
+        let times = probe.step_times();
+        assert_eq!(times.len(), 1, "one cell had two steps");
+        assert!(times[0] >= 0.02);
+        let samples = [
+            ProcessSample { at: 0.0, cpu_seconds: 1.0, rss_bytes: 10_000_000, sockets: 3 },
+            ProcessSample { at: 10.0, cpu_seconds: 1.3, rss_bytes: 12_000_000, sockets: 5 },
+        ];
+        let row = summarise(2, 4.0, &probe, &samples, (0.0, 10.0), 3000);
+        assert_eq!(row.ideal_steps_per_s, 0.5);
+        assert!((row.cpu_ms_per_step - 100.0).abs() < 1e-6, "0.3 s of CPU over 3 steps: {}", row.cpu_ms_per_step);
+        assert_eq!((row.sockets_peak, row.bytes_per_step), (5, 1000.0));
+    }
+}

@@ -1,0 +1,315 @@
+//! `precritic perf fleet`: one coordinator driving N concurrent OSWorld episodes (UI-TARS-1.5 as
+//! the agent, an OS-Oracle endpoint as the critic) against loopback servers that speak the real
+//! wire formats — `envs::osworld::loopback` for the VMs, `harness::model::loopback` for the
+//! models — run in a child process (`perf fleet-serve`) so that their CPU is not the
+//! coordinator's. The measuring is `harness::fleet`'s; this file wires and prints.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{ExitCode, Stdio};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use harness::fleet::{bytes_under, sample_process, summarise, FleetRow, StepProbe};
+use harness::journal::Durability;
+use harness::model::loopback::{LoopbackModels, AGENT_MODEL, CRITIC_MODEL};
+use harness::rundir::{Manifest, RunDir, RunSettings, MANIFEST_FORMAT, MANIFEST_VERSION};
+use harness::runner::{execute, RunPlan};
+use harness::{EnvironmentProvider, LoopConfig};
+use serde::Serialize;
+
+use crate::registry;
+
+#[derive(Debug, Args)]
+pub(crate) struct FleetArgs {
+    /// Concurrency levels, comma-separated (one loopback VM per episode).
+    #[arg(long, default_value = "64,256,1024")]
+    pub concurrent: String,
+    /// Seconds each level runs; steps/s, CPU and memory are read over its last two thirds.
+    #[arg(long, default_value_t = 90.0)]
+    pub seconds: f64,
+    /// Multiply every injected latency by this (0.01 makes a quick check of the plumbing).
+    #[arg(long, default_value_t = 1.0)]
+    pub latency_scale: f64,
+    /// Seconds per agent answer (mean; ±30 % uniform).
+    #[arg(long, default_value_t = 3.0)]
+    pub agent_latency: f64,
+    /// Seconds per critic answer.
+    #[arg(long, default_value_t = 6.0)]
+    pub critic_latency: f64,
+    /// Seconds per executed action (`POST /execute`).
+    #[arg(long, default_value_t = 1.0)]
+    pub action_latency: f64,
+    /// Seconds per screenshot (one in 50 is five times slower).
+    #[arg(long, default_value_t = 0.3)]
+    pub screenshot_latency: f64,
+    /// Seconds of OSWorld's settle wait after each action (`--sleep-after-action`).
+    #[arg(long, default_value_t = 5.0)]
+    pub settle: f64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct ServeArgs {
+    #[arg(long)]
+    pub agent_latency: f64,
+    #[arg(long)]
+    pub critic_latency: f64,
+    #[arg(long)]
+    pub action_latency: f64,
+    #[arg(long)]
+    pub screenshot_latency: f64,
+}
+
+const SCREEN: (u32, u32) = (1920, 1080);
+const SLOW_EVERY: u64 = 50;
+const SLOW_FACTOR: f64 = 5.0;
+
+/// The child: both loopback servers on one port until its stdin closes (the parent ended).
+pub(crate) fn serve(args: ServeArgs) -> Result<ExitCode> {
+    let secs = |s: f64| Duration::try_from_secs_f64(s).context("latencies must be non-negative seconds");
+    let models = LoopbackModels { agent_latency: secs(args.agent_latency)?, critic_latency: secs(args.critic_latency)?, jitter: 0.3, screen: SCREEN };
+    let vms = envs::osworld::loopback::LoopbackVms {
+        screen: SCREEN,
+        screenshot_latency: secs(args.screenshot_latency)?,
+        execute_latency: secs(args.action_latency)?,
+        slow_screenshot_every: SLOW_EVERY,
+        slow_factor: SLOW_FACTOR,
+        ..Default::default()
+    };
+    let (vm_router, _served) = envs::osworld::loopback::router(vms);
+    let router = harness::model::loopback::router(models).merge(vm_router);
+    let policy = harness::http::ServePolicy {
+        max_body_bytes: harness::model::loopback::MAX_REQUEST_BYTES,
+        request_timeout: Duration::from_secs(600),
+        max_concurrency: 16_384,
+        ..Default::default()
+    };
+    let runtime = crate::runtime::get()?;
+    runtime.block_on(async {
+        let stdin_closed = async {
+            let _ = tokio::task::spawn_blocking(|| {
+                let mut sink = Vec::new();
+                let _ = std::io::stdin().read_to_end(&mut sink);
+            })
+            .await;
+        };
+        let ready = |addr: std::net::SocketAddr| {
+            println!("http://{addr}");
+            let _ = std::io::stdout().flush();
+        };
+        harness::http::serve(router, &policy, "127.0.0.1:0".parse().expect("a literal address"), ready, stdin_closed).await
+    })?;
+    Ok(ExitCode::SUCCESS)
+}
+
+#[derive(Debug, Serialize)]
+struct FleetReport {
+    latency_scale: f64,
+    seconds: f64,
+    /// Over every level, as the loopback fleet counted them.
+    screenshots_served: u64,
+    actions_executed: u64,
+    rows: Vec<FleetRow>,
+}
+
+pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
+    let levels: Vec<usize> = args
+        .concurrent
+        .split(',')
+        .map(|s| s.trim().parse::<usize>().ok().filter(|n| *n > 0).with_context(|| format!("--concurrent: {s:?} is not a positive count")))
+        .collect::<Result<_>>()?;
+    if !(args.seconds >= 3.0 && args.seconds <= 3600.0) {
+        bail!("--seconds must be between 3 and 3600");
+    }
+    if !(args.latency_scale > 0.0 && args.latency_scale <= 10.0) {
+        bail!("--latency-scale must be in (0, 10]");
+    }
+    let scale = args.latency_scale;
+    let scaled = |s: f64| s * scale;
+    let mut child = std::process::Command::new(std::env::current_exe().context("finding precritic's own binary")?)
+        .args(["perf", "fleet-serve", "--agent-latency"])
+        .arg(scaled(args.agent_latency).to_string())
+        .arg("--critic-latency")
+        .arg(scaled(args.critic_latency).to_string())
+        .arg("--action-latency")
+        .arg(scaled(args.action_latency).to_string())
+        .arg("--screenshot-latency")
+        .arg(scaled(args.screenshot_latency).to_string())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting the loopback servers")?;
+    let mut first_line = String::new();
+    BufReader::new(child.stdout.take().context("the servers' stdout")?).read_line(&mut first_line).context("reading the servers' address")?;
+    let base = first_line.trim().to_string();
+    if !base.starts_with("http://") {
+        let _ = child.kill();
+        bail!("the loopback servers did not start (they said {first_line:?})");
+    }
+    let result = run_levels(&args, &levels, &base);
+    let stats = crate::runtime::get()?.block_on(envs::osworld::loopback::fetch_stats(&base));
+    drop(child.stdin.take());
+    let _ = child.wait();
+    let rows = result?;
+    let stats = stats.map_err(|e| anyhow::anyhow!("reading the loopback servers' counts: {}", e.message))?;
+    let unknown_routes = stats["unknown_routes"].as_u64().unwrap_or(u64::MAX);
+    if unknown_routes > 0 {
+        bail!("precritic called {unknown_routes} route(s) the OSWorld VM server does not have (the loopback fleet counted them)");
+    }
+    let report = FleetReport {
+        latency_scale: scale,
+        seconds: args.seconds,
+        screenshots_served: stats["screenshots"].as_u64().unwrap_or(0),
+        actions_executed: stats["executed"].as_u64().unwrap_or(0),
+        rows,
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!("\nOSWorld episodes, ui-tars-1.5 + os-oracle critic, 1920x1080 PNG screenshots, loopback servers in another process");
+    println!(
+        "(latencies x{scale}: agent {} s, critic {} s, action {} s, settle {} s, screenshot {} s, 1 in {SLOW_EVERY} x{SLOW_FACTOR})\n",
+        args.agent_latency, args.critic_latency, args.action_latency, args.settle, args.screenshot_latency
+    );
+    println!("| episodes at once | ideal steps/s | steps/s | of ideal | coordinator CPU per step | cores | RSS start → end (peak) | sockets | bytes per step | step p50 / p99 | errored |");
+    println!("|---:|---:|---:|---:|---:|---:|---|---:|---:|---|---:|");
+    for r in &report.rows {
+        println!(
+            "| {} | {:.2} | {:.2} | {:.1} % | {:.1} ms | {:.2} | {:.0} → {:.0} ({:.0}) MB | {} | {:.0} | {:.2} / {:.2} s | {} |",
+            r.concurrent,
+            r.ideal_steps_per_s,
+            r.steps_per_s,
+            100.0 * r.share_of_ideal,
+            r.cpu_ms_per_step,
+            r.cpu_cores,
+            r.rss_start_mb,
+            r.rss_end_mb,
+            r.rss_peak_mb,
+            r.sockets_peak,
+            r.bytes_per_step,
+            r.step_time_p50_s,
+            r.step_time_p99_s,
+            r.errored
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<FleetRow>> {
+    let scratch = tempfile::tempdir().context("creating a scratch directory")?;
+    let most = levels.iter().copied().max().unwrap_or(1);
+    let examples = scratch.path().join("evaluation_examples");
+    write_infeasible_tasks(&examples, most)?;
+    let scale = args.latency_scale;
+    let step_latency = scale
+        * (args.agent_latency
+            + args.critic_latency
+            + args.action_latency
+            + args.settle
+            + args.screenshot_latency * (1.0 + (SLOW_FACTOR - 1.0) / SLOW_EVERY as f64));
+    let runtime = crate::runtime::get()?;
+    let mut rows = Vec::new();
+    for &n in levels {
+        let config = envs::osworld::OsWorldConfig {
+            urls: (0..n).map(|i| format!("{base}/vm/{i}")).collect(),
+            meta: examples.join("test_all.json"),
+            examples: examples.clone(),
+            domains: vec![],
+            settle: Duration::ZERO,
+            accessibility: false,
+            sidecar: None,
+            client_password: "password".into(),
+            wait_seconds: 1.0,
+            retry: envs::remote::RetryPolicy::default(),
+            cache_dir: scratch.path().join("osworld-cache"),
+        };
+        let provider: Arc<dyn EnvironmentProvider> = Arc::new(envs::osworld::OsWorldProvider::new(config).map_err(|e| anyhow::anyhow!("{}", e.message))?);
+        let tasks: Vec<_> = provider.tasks().into_iter().take(n).collect();
+        let backends = registry::backends(None, true)?;
+        let agents = registry::agents(&format!("ui-tars-1.5:{base}/v1(model={AGENT_MODEL}, concurrency={n})"), &backends)?;
+        let critics = registry::critics(&format!("os-oracle:{base}/v1(model={CRITIC_MODEL}, concurrency={n})"), &backends)?;
+        let plan = RunPlan {
+            environment: provider.clone(),
+            tasks,
+            seeds: vec![0],
+            agents,
+            critics,
+            loop_config: LoopConfig { max_steps: Some(100_000), sleep_after_action_ms: (args.settle * scale * 1000.0).round() as u64, ..LoopConfig::default() },
+            jobs: n,
+            retry_errored: true,
+            render_screenshots: false,
+            durability: Durability::GroupCommit,
+            shard: None,
+            limits: harness::limits::RunLimits::default(),
+        };
+        let run_dir = scratch.path().join(format!("run-{n}"));
+        let fresh = Manifest {
+            format: MANIFEST_FORMAT.into(),
+            format_version: MANIFEST_VERSION,
+            created: chrono::Utc::now().to_rfc3339(),
+            settings: RunSettings { environment: "osworld".into(), loop_config: plan.loop_config.clone(), shard: None },
+            environment: provider.info(),
+            tasks: vec![],
+            seeds: vec![],
+            agents: vec![],
+            critics: vec![],
+            invocations: vec![],
+        };
+        let (dir, manifest) = RunDir::open_or_create(&run_dir, &fresh)?;
+        let dir = Arc::new(dir);
+        let probe = Arc::new(StepProbe::new());
+        let samples = runtime.block_on(async {
+            let run = tokio::spawn({
+                let (probe, dir) = (probe.clone(), dir.clone());
+                async move { execute(&plan, dir, manifest, super::run::invocation(), probe).await }
+            });
+            let mut samples = Vec::new();
+            let every = Duration::from_secs_f64((args.seconds / 90.0).clamp(0.1, 1.0));
+            while probe.elapsed() < args.seconds {
+                if let Some(s) = sample_process(probe.elapsed()) {
+                    samples.push(s);
+                }
+                if run.is_finished() {
+                    break;
+                }
+                tokio::time::sleep(every).await;
+            }
+            if let Some(s) = sample_process(probe.elapsed()) {
+                samples.push(s);
+            }
+            // The run is bounded by time, not by its plan: cut it off (its tries stay unended).
+            run.abort();
+            let ended = run.await;
+            (samples, ended)
+        });
+        let (samples, ended) = samples;
+        if let Ok(Err(e)) = ended {
+            bail!("the fleet run at {n} episodes failed: {e}");
+        }
+        let row = summarise(n, step_latency, &probe, &samples, (args.seconds / 3.0, args.seconds), bytes_under(&run_dir));
+        tracing::info!(concurrent = n, steps = row.steps, "fleet level done");
+        rows.push(row);
+    }
+    Ok(rows)
+}
+
+/// `evaluation_examples/` with `n` infeasible tasks (scored without OSWorld's Python: the agent
+/// never answers FAIL here, so they score 0; the benchmark is about throughput).
+fn write_infeasible_tasks(root: &std::path::Path, n: usize) -> Result<()> {
+    let dir = root.join("examples").join("fleet");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let ids: Vec<String> = (0..n).map(|i| format!("task-{i:05}")).collect();
+    for id in &ids {
+        let task =
+            serde_json::json!({"id": id, "instruction": format!("Open the settings and find option {id}."), "config": [], "evaluator": {"func": "infeasible"}});
+        std::fs::write(dir.join(format!("{id}.json")), serde_json::to_vec(&task)?).with_context(|| format!("writing task {id}"))?;
+    }
+    std::fs::write(root.join("test_all.json"), serde_json::to_vec(&serde_json::json!({ "fleet": ids }))?).context("writing test_all.json")?;
+    Ok(())
+}

@@ -1,0 +1,32 @@
+//! End-to-end: `precritic perf fleet` at a small scale and with latencies cut a hundredfold — the
+//! real binary drives OSWorld episodes (UI-TARS-1.5 agent, OS-Oracle critic) against its loopback
+//! servers in a child process. What is checked is the plumbing, never a speed: every episode ran
+//! without error, only the OSWorld server's routes were called (the command fails otherwise),
+//! steps were counted, the figures are the ones the README table prints.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod util;
+
+use util::Sandbox;
+
+#[test]
+fn the_fleet_benchmark_runs_end_to_end_at_a_small_scale() {
+    let sb = Sandbox::new();
+    let ran = sb.run(&["perf", "fleet", "--concurrent", "2,6", "--seconds", "4", "--latency-scale", "0.01", "--json"]).expect_code(0);
+    let report: serde_json::Value = serde_json::from_str(&ran.stdout).unwrap_or_else(|e| panic!("{e}: {}", ran.stdout));
+    let rows = report["rows"].as_array().unwrap();
+    assert_eq!(rows.iter().map(|r| r["concurrent"].as_u64().unwrap()).collect::<Vec<_>>(), vec![2, 6]);
+    for r in rows {
+        assert_eq!(r["errored"], 0, "{r}");
+        assert!(r["steps"].as_u64().unwrap() > 0, "{r}");
+        assert!(r["steps_per_s"].as_f64().unwrap() > 0.0 && r["ideal_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["cpu_ms_per_step"].as_f64().unwrap() > 0.0 && r["rss_peak_mb"].as_f64().unwrap() > 1.0, "{r}");
+        // Every screenshot is stored: a full-size PNG per step at least.
+        assert!(r["bytes_per_step"].as_f64().unwrap() > 100_000.0, "{r}");
+    }
+    let steps: u64 = rows.iter().map(|r| r["steps"].as_u64().unwrap()).sum();
+    // One screenshot per step plus the first of each episode; one action per step.
+    assert!(report["screenshots_served"].as_u64().unwrap() >= steps, "{report}");
+    assert!(report["actions_executed"].as_u64().unwrap() >= steps - 8, "{report}");
+}
