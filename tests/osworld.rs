@@ -314,43 +314,60 @@ fn osworld_run_end_to_end_with_sidecar_layout_and_resume() {
     assert_eq!(std::fs::read_to_string(sb.path("run/journal.jsonl")).unwrap(), journal_before);
 }
 
-#[test]
-fn a_vm_that_dies_mid_episode_leaves_the_pool_and_its_episode_reruns_elsewhere() {
-    if !python_available() {
-        return;
-    }
+/// Two episodes of one multi-step task on a pool of two VMs, the first of which fails with
+/// `failure` from its sixth request on (after its liveness probe, setup and first screenshot):
+/// whatever the scheduling, the episode there fails mid-episode (a one-step task could finish
+/// within the VM's last answers) and must re-run on the healthy VM. Returns the healthy VM, the
+/// failing one, the cells, the journal and stderr.
+struct TwoVmRun {
+    healthy: Arc<Mutex<Vm>>,
+    failing: Arc<Mutex<Vm>>,
+    cells: Vec<Value>,
+    journal: Vec<Value>,
+    report: Value,
+    stderr: String,
+}
+
+fn two_vm_run(failure: fn() -> Response, extra: &[&str]) -> TwoVmRun {
     let healthy = Arc::new(Mutex::new(Vm::default()));
-    let dying = Arc::new(Mutex::new(Vm::default()));
-    // The dying VM answers its liveness probe, setup and first screenshot, then only 500s.
+    let failing = Arc::new(Mutex::new(Vm::default()));
     let a = fake_vm(healthy.clone(), None);
-    let b = fake_vm(dying.clone(), Some(5));
+    let b = fake_vm_failing(failing.clone(), Some(5), failure);
     let files = Server::start(|_| Response::raw(200, "text/plain", "input file contents"));
     let sb = Sandbox::new();
     write_examples(sb.dir.path(), &files.url("/input.txt"));
     write_actions(&sb.path("actions.json"));
     let urls = vec![b.url(""), a.url("")];
     let mut args = osworld_args(&urls, "run", "actions:actions.json", "none");
-    // Two episodes of the same multi-step task, one per VM, whichever starts first: the one on
-    // the dying VM dies mid-episode whatever the scheduling (a one-step task could finish there
-    // within the VM's last answers).
     args.retain(|a| *a != "--seeds" && *a != "1");
     args.extend(["--tasks", "os/write-file", "--seeds", "0..2", "-j", "2"]);
+    args.extend_from_slice(extra);
     let out = sb.command(&args).env("PYTHONPATH", standin()).output().unwrap();
-    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr).into_owned());
     assert!(out.status.success(), "--- stdout\n{stdout}\n--- stderr\n{stderr}");
     let cells = cells(&sb, "run");
     assert_eq!(cells.len(), 2);
     assert!(cells.iter().all(|c| c["status"] == "finished" && c["score"] == 1.0), "{cells:?}");
     let retried: Vec<&Value> = cells.iter().filter(|c| c["retried_after"].is_string()).collect();
-    assert_eq!(retried.len(), 1, "exactly the episode on the dying VM was re-run: {cells:?}");
+    assert_eq!(retried.len(), 1, "exactly the episode on the failing VM was re-run: {cells:?}");
     assert_eq!(retried[0]["try"], 2);
-    assert!(retried[0]["retried_after"].as_str().unwrap().contains("HTTP 500"), "{}", retried[0]);
-    let report = read_json(&sb.path("run/report.json"));
-    assert_eq!(report["run"]["retried"], 1);
     assert!(stderr.contains("taking the server out of the pool"), "{stderr}");
-    // After it died, the dying VM got no new episode: the healthy one ran both.
-    assert!(dying.lock().unwrap().executed.len() <= 1);
     assert!(healthy.lock().unwrap().executed.iter().any(|c| c == "pyautogui.typewrite('hello')"));
+    TwoVmRun { healthy, failing, journal: util::journal(&sb.path("run")), report: read_json(&sb.path("run/report.json")), cells, stderr }
+}
+
+#[test]
+fn a_vm_that_dies_mid_episode_leaves_the_pool_and_its_episode_reruns_elsewhere() {
+    if !python_available() {
+        return;
+    }
+    let run = two_vm_run(|| Response::json(500, &json!({"status": "error", "message": "the VM is gone"})), &[]);
+    let retried = run.cells.iter().find(|c| c["retried_after"].is_string()).unwrap();
+    assert!(retried["retried_after"].as_str().unwrap().contains("HTTP 500"), "{retried}");
+    assert_eq!(run.report["run"]["retried"], 1);
+    // After it died, the dying VM got no new episode: the healthy one ran both.
+    assert!(run.failing.lock().unwrap().executed.len() <= 1);
+    assert!(!run.healthy.lock().unwrap().executed.is_empty() && !run.stderr.is_empty());
 }
 
 #[test]
@@ -446,36 +463,15 @@ fn a_vm_call_that_hangs_is_abandoned_and_its_episode_reruns_elsewhere() {
     if !python_available() {
         return;
     }
-    let healthy = Arc::new(Mutex::new(Vm::default()));
-    let hanging = Arc::new(Mutex::new(Vm::default()));
-    // The hanging VM answers its liveness probe, setup and first screenshot, then never again.
-    let a = fake_vm(healthy.clone(), None);
-    let b = fake_vm_failing(hanging.clone(), Some(5), Response::hang);
-    let files = Server::start(|_| Response::raw(200, "text/plain", "input file contents"));
-    let sb = Sandbox::new();
-    write_examples(sb.dir.path(), &files.url("/input.txt"));
-    write_actions(&sb.path("actions.json"));
-    let urls = vec![b.url(""), a.url("")];
-    let mut args = osworld_args(&urls, "run", "actions:actions.json", "none");
-    args.retain(|a| *a != "--seeds" && *a != "1");
-    args.extend(["--tasks", "os/write-file", "--seeds", "0..2", "-j", "2", "--env-call-timeout", "2"]);
     let started = std::time::Instant::now();
-    let out = sb.command(&args).env("PYTHONPATH", standin()).output().unwrap();
-    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "--- stdout\n{stdout}\n--- stderr\n{stderr}");
+    let run = two_vm_run(Response::hang, &["--env-call-timeout", "2"]);
     assert!(started.elapsed() < std::time::Duration::from_secs(120), "the hung call did not hold the run");
-    let cells = cells(&sb, "run");
-    assert_eq!(cells.len(), 2);
-    assert!(cells.iter().all(|c| c["status"] == "finished" && c["score"] == 1.0), "{cells:?}");
-    let retried: Vec<&Value> = cells.iter().filter(|c| c["retried_after"].is_string()).collect();
-    assert_eq!(retried.len(), 1, "exactly the episode on the hanging VM was re-run: {cells:?}");
-    let why = retried[0]["retried_after"].as_str().unwrap();
+    let retried = run.cells.iter().find(|c| c["retried_after"].is_string()).unwrap();
+    let why = retried["retried_after"].as_str().unwrap();
     assert!(why.contains("did not answer within --env-call-timeout 2 s") && why.contains("abandoned"), "{why}");
-    assert!(stderr.contains("taking the server out of the pool"), "{stderr}");
     // The abandoned try is in the journal, errored by the environment, before the re-run.
-    let journal = util::journal(&sb.path("run"));
-    let abandoned: Vec<&Value> = journal.iter().filter(|e| e["event"] == "cell_end" && e["status"] == "errored").collect();
+    let abandoned: Vec<&Value> = run.journal.iter().filter(|e| e["event"] == "cell_end" && e["status"] == "errored").collect();
     assert_eq!(abandoned.len(), 1, "{abandoned:?}");
     assert_eq!(abandoned[0]["error"]["role"], "environment");
-    assert!(healthy.lock().unwrap().executed.iter().any(|c| c == "pyautogui.typewrite('hello')"));
+    assert!(run.failing.lock().unwrap().executed.len() <= 1);
 }

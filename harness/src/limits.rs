@@ -333,24 +333,6 @@ mod tests {
         assert!(limits(Some(1.0), Some(0.0)).validate().is_ok());
     }
 
-    struct Hangs;
-
-    #[async_trait]
-    impl Environment for Hangs {
-        async fn reset(&mut self, _task: &TaskInfo, _seed: u64) -> Result<Observation, ComponentError> {
-            std::future::pending().await
-        }
-        async fn step(&mut self, _action: &Action) -> Result<Transition, ComponentError> {
-            std::future::pending().await
-        }
-        async fn evaluate(&mut self) -> Result<f64, ComponentError> {
-            Ok(1.0)
-        }
-        fn abandon(&mut self, why: &str) {
-            panic!("abandoned: {why}");
-        }
-    }
-
     #[tokio::test]
     async fn a_hung_call_is_abandoned_as_a_transient_error() {
         struct Recorder(Vec<String>);
@@ -380,7 +362,7 @@ mod tests {
         assert_eq!(env.0.len(), 1, "abandoned once: {:?}", env.0);
 
         // Dropped mid-call (the episode's own limit), the wrapper says which call was under way.
-        let mut hangs = Hangs;
+        let mut hangs = Recorder(vec![]);
         let mut timed = TimedEnvironment::new(&mut hangs, None);
         assert!(tokio::time::timeout(Duration::from_millis(20), timed.reset(&task, 0)).await.is_err());
         assert_eq!(timed.interrupted_call(), Some("reset"));
