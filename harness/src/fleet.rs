@@ -7,6 +7,7 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -22,7 +23,7 @@ pub struct StepProbe {
     steps: Mutex<Vec<f64>>,
     last_by_cell: Mutex<HashMap<String, f64>>,
     step_times: Mutex<Vec<f64>>,
-    errored: Mutex<u64>,
+    errored: AtomicU64,
 }
 
 impl StepProbe {
@@ -33,7 +34,7 @@ impl StepProbe {
             steps: Mutex::new(Vec::new()),
             last_by_cell: Mutex::new(HashMap::new()),
             step_times: Mutex::new(Vec::new()),
-            errored: Mutex::new(0),
+            errored: AtomicU64::new(0),
         }
     }
 
@@ -65,7 +66,7 @@ impl StepProbe {
 
     /// Episodes that errored.
     pub fn errored(&self) -> u64 {
-        *Self::lock(&self.errored)
+        self.errored.load(Ordering::Relaxed)
     }
 }
 
@@ -87,7 +88,7 @@ impl RunObserver for StepProbe {
 
     fn cell_done(&self, _cell: &CellKey, outcome: &CellOutcome) {
         if outcome.status == crate::journal::CellStatus::Errored {
-            *Self::lock(&self.errored) += 1;
+            self.errored.fetch_add(1, Ordering::Relaxed);
         }
     }
 }
@@ -176,15 +177,6 @@ pub struct FleetRow {
     pub window_s: (f64, f64),
 }
 
-/// The `q` quantile of sorted values (nearest rank).
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i]
-}
-
 /// Sum up a run: `samples` in time order, the steady window `[from, to)`.
 pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samples: &[ProcessSample], window: (f64, f64), run_dir_bytes: u64) -> FleetRow {
     let (from, to) = window;
@@ -203,6 +195,7 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
         _ => steps_in_window,
     };
     let times = probe.step_times();
+    let quantile = |xs: &[f64], q| if xs.is_empty() { f64::NAN } else { crate::stats::quantile_sorted(xs, q) };
     let mb = |b: u64| b as f64 / 1e6;
     let steps = probe.steps();
     FleetRow {

@@ -135,19 +135,13 @@ pub async fn measure(s: &Subjects<'_>, scratch: &Path, invocation: &Invocation, 
     let name = format!("loop ({} + {} + {}, no journal)", s.provider.info().spec, s.agent.info().spec, s.critic.info().spec);
     let mut out = vec![Measurement { name, steps, seconds: base, steps_per_second: steps as f64 / base, cost_ratio: 1.0, syncs_per_step: None }];
     let runs = [
-        ("runner + journal, durability off", Durability::Off, 1, "nosync"),
-        ("runner + journal, fdatasync per durable point", Durability::EachEvent, 1, "fsync"),
-        ("runner + journal, group commit (the default)", Durability::GroupCommit, 1, "group"),
+        ("runner + journal, durability off".to_string(), Durability::Off, 1, "nosync"),
+        ("runner + journal, fdatasync per durable point".to_string(), Durability::EachEvent, 1, "fsync"),
+        ("runner + journal, group commit (the default)".to_string(), Durability::GroupCommit, 1, "group"),
+        (format!("{concurrent} concurrent, fdatasync per durable point"), Durability::EachEvent, concurrent.max(1), "fsync-concurrent"),
+        (format!("{concurrent} concurrent, group commit (the default)"), Durability::GroupCommit, concurrent.max(1), "group-concurrent"),
     ];
-    let concurrent_runs = [
-        (format!("{concurrent} concurrent, fdatasync per durable point"), Durability::EachEvent, "fsync-concurrent"),
-        (format!("{concurrent} concurrent, group commit (the default)"), Durability::GroupCommit, "group-concurrent"),
-    ];
-    let all = runs
-        .iter()
-        .map(|(n, d, j, dir)| (n.to_string(), *d, *j, *dir))
-        .chain(concurrent_runs.iter().map(|(n, d, dir)| (n.clone(), *d, concurrent.max(1), *dir)));
-    for (name, durability, jobs, folder) in all {
+    for (name, durability, jobs, folder) in runs {
         let t = Instant::now();
         let run = journaled(s, durability, jobs, &scratch.join(folder), invocation.clone()).await?;
         let secs = t.elapsed().as_secs_f64();

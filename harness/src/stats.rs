@@ -397,7 +397,8 @@ fn percentile_interval(xs: &mut [f64], alpha: f64) -> Interval {
     Interval { lo: quantile_sorted(xs, alpha / 2.0), hi: quantile_sorted(xs, 1.0 - alpha / 2.0) }
 }
 
-fn quantile_sorted(xs: &[f64], q: f64) -> f64 {
+/// The `q` quantile of sorted, non-empty values, interpolated linearly between ranks.
+pub fn quantile_sorted(xs: &[f64], q: f64) -> f64 {
     let pos = q * (xs.len() - 1) as f64;
     let lo = pos.floor() as usize;
     let hi = pos.ceil() as usize;

@@ -44,7 +44,8 @@ impl Environment for Flaky {
     }
 }
 
-struct Provider(Arc<AtomicUsize>);
+/// The flaky environment, offering tasks `ok` and the one named.
+struct Provider(Arc<AtomicUsize>, &'static str);
 
 #[async_trait]
 impl EnvironmentProvider for Provider {
@@ -52,7 +53,7 @@ impl EnvironmentProvider for Provider {
         ComponentInfo::new("flaky", "test environment")
     }
     fn tasks(&self) -> Vec<TaskInfo> {
-        vec![task("ok"), task("broken")]
+        vec![task("ok"), task(self.1)]
     }
     async fn acquire(&self) -> Result<Box<dyn Environment>, ComponentError> {
         Ok(Box::new(Flaky { failures: self.0.clone(), task: String::new() }))
@@ -89,7 +90,7 @@ impl Critic for Yes {
 }
 
 fn plan(failures: Arc<AtomicUsize>) -> RunPlan {
-    let provider = Arc::new(Provider(failures));
+    let provider = Arc::new(Provider(failures, "broken"));
     RunPlan {
         tasks: provider.tasks(),
         environment: provider,
@@ -184,27 +185,12 @@ impl Agent for StallsOnSlowTasks {
     }
 }
 
-struct SlowProvider;
-
-#[async_trait]
-impl EnvironmentProvider for SlowProvider {
-    fn info(&self) -> ComponentInfo {
-        ComponentInfo::new("flaky", "test environment")
-    }
-    fn tasks(&self) -> Vec<TaskInfo> {
-        vec![task("ok"), task("slow")]
-    }
-    async fn acquire(&self) -> Result<Box<dyn Environment>, ComponentError> {
-        Ok(Box::new(Flaky { failures: Arc::new(AtomicUsize::new(0)), task: String::new() }))
-    }
-}
-
 #[tokio::test]
 async fn an_episode_past_its_time_limit_errors_and_the_run_goes_on() {
     let tmp = tempfile::tempdir().unwrap();
     let (dir, m) = RunDir::open_or_create(&tmp.path().join("r"), &manifest()).unwrap();
     let dir = Arc::new(dir);
-    let provider = Arc::new(SlowProvider);
+    let provider = Arc::new(Provider(Arc::new(AtomicUsize::new(0)), "slow"));
     let plan = RunPlan {
         tasks: provider.tasks(),
         environment: provider,

@@ -264,7 +264,7 @@ fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<Flee
         let (dir, manifest) = RunDir::open_or_create(&run_dir, &fresh)?;
         let dir = Arc::new(dir);
         let probe = Arc::new(StepProbe::new());
-        let samples = runtime.block_on(async {
+        let (samples, ended) = runtime.block_on(async {
             let run = tokio::spawn({
                 let (probe, dir) = (probe.clone(), dir.clone());
                 async move { execute(&plan, dir, manifest, super::run::invocation(), probe).await }
@@ -288,7 +288,6 @@ fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<Flee
             let ended = run.await;
             (samples, ended)
         });
-        let (samples, ended) = samples;
         if let Ok(Err(e)) = ended {
             bail!("the fleet run at {n} episodes failed: {e}");
         }
