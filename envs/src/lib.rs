@@ -5,7 +5,8 @@
 //!   emulator, GPU or API key. It is also the only environment with privileged step labels and an
 //!   expert policy, which the `oracle` critic, the `scripted` agent and the online critic metrics use.
 //! - [`osworld`]: OSWorld's in-VM server driven over HTTP (screenshots, pyautogui actions, the
-//!   accessibility tree, setup), with a Python sidecar for evaluation; OSWorld's result layout.
+//!   accessibility tree, setup), with a Python sidecar for evaluation; OSWorld's result layout;
+//!   a loopback fleet of its VM servers for load tests ([`osworld::loopback`]).
 //! - [`androidworld`]: AndroidWorld's FastAPI server (its Docker image) over HTTP.
 //! - [`pool`]: pools of servers for parallel runs; [`remote`]: their HTTP plumbing.
 //!

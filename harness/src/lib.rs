@@ -8,7 +8,11 @@
 //! - **The contracts**: [`Environment`] (owns the world and its evaluation), [`Agent`] (proposes;
 //!   owns no history), [`Critic`] (judges one proposal). See `traits.rs`.
 //! - **The pre-critic loop** ([`run_episode`]) and **the runner** ([`runner::execute`]): a grid of
-//!   cells with bounded concurrency, an fsync'd append-only journal, resume without duplicates.
+//!   cells with bounded concurrency, an append-only journal synced before every action (group
+//!   commit), resume without duplicates, and the limits a run polices itself with ([`limits`]).
+//! - **Measurements of the harness itself**: [`perf`] (the loop and the journal's cost) and
+//!   [`fleet`] (what one coordinator drives against loopback servers, one of which,
+//!   [`model::loopback`], is here).
 //! - **Statistics** ([`stats`]) and **reports** ([`report`]), pure functions of a run directory.
 //! - **Offline re-use of runs**: finished episodes read back ([`recorded`]) and re-judged by another
 //!   critic ([`replay`]); append-only JSONL files with torn-line recovery ([`jsonl`]).
