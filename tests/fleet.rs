@@ -24,6 +24,14 @@ fn the_fleet_benchmark_runs_end_to_end_at_a_small_scale() {
         assert!(r["cpu_ms_per_step"].as_f64().unwrap() > 0.0 && r["rss_peak_mb"].as_f64().unwrap() > 1.0, "{r}");
         // Every screenshot is stored: a full-size PNG per step at least.
         assert!(r["bytes_per_step"].as_f64().unwrap() > 100_000.0, "{r}");
+        // The critic's client prepares every screenshot (decode, resize, JPEG): those stages count.
+        let stages = r["cpu_ms_per_step_by_stage"].as_array().unwrap();
+        let ms =
+            |name: &str| stages.iter().find(|s| s["stage"] == name).and_then(|s| s["ms_per_step"].as_f64()).unwrap_or_else(|| panic!("no stage {name} in {r}"));
+        for stage in ["screenshot_decode", "screenshot_resize", "screenshot_encode", "request_json", "journal"] {
+            assert!(ms(stage) > 0.0, "{stage}: {r}");
+        }
+        assert!(ms("other").is_finite(), "{r}");
     }
     let steps: u64 = rows.iter().map(|r| r["steps"].as_u64().unwrap()).sum();
     // One screenshot per step plus the first of each episode; one action per step.

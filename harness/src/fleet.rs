@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::cpu_stages::{self, Stage};
 use crate::journal::CellKey;
 use crate::runner::{CellOutcome, RunObserver};
 
@@ -104,6 +105,9 @@ pub struct ProcessSample {
     pub rss_bytes: u64,
     /// Open sockets.
     pub sockets: usize,
+    /// CPU seconds counted per stage so far ([`cpu_stages::totals`], in [`Stage::ALL`]'s order;
+    /// zeros unless counting is on).
+    pub stage_cpu_seconds: [f64; Stage::ALL.len()],
 }
 
 /// Sample this process from `/proc/self` (Linux); `None` elsewhere.
@@ -122,7 +126,11 @@ pub fn sample_process(at: f64) -> Option<ProcessSample> {
         .filter(|e| std::fs::read_link(e.path()).is_ok_and(|t| t.to_string_lossy().starts_with("socket:")))
         .count();
     // Linux reports CPU time in USER_HZ ticks, 100 per second on every architecture it supports.
-    Some(ProcessSample { at, cpu_seconds: ticks / 100.0, rss_bytes: rss_kb * 1024, sockets })
+    let mut stage_cpu_seconds = [0.0; Stage::ALL.len()];
+    for (slot, (_, seconds)) in stage_cpu_seconds.iter_mut().zip(cpu_stages::totals()) {
+        *slot = seconds;
+    }
+    Some(ProcessSample { at, cpu_seconds: ticks / 100.0, rss_bytes: rss_kb * 1024, sockets, stage_cpu_seconds })
 }
 
 /// Bytes under `dir`.
@@ -153,6 +161,9 @@ pub struct FleetRow {
     pub share_of_ideal: f64,
     /// Coordinator CPU per step over the steady window, milliseconds.
     pub cpu_ms_per_step: f64,
+    /// The part of `cpu_ms_per_step` each stage took (`cpu_stages`), then `other`: what no stage
+    /// counts (HTTP over the sockets, the async runtime, the kernel's copies, the loop itself).
+    pub cpu_ms_per_step_by_stage: Vec<StageShare>,
     /// Coordinator CPU over the steady window, in cores.
     pub cpu_cores: f64,
     /// Resident memory at the start of the steady window, MB.
@@ -177,6 +188,15 @@ pub struct FleetRow {
     pub window_s: (f64, f64),
 }
 
+/// One stage's CPU per step.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct StageShare {
+    /// A [`Stage`]'s name, or `other`.
+    pub stage: &'static str,
+    /// Milliseconds per step.
+    pub ms_per_step: f64,
+}
+
 /// Sum up a run: `samples` in time order, the steady window `[from, to)`.
 pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samples: &[ProcessSample], window: (f64, f64), run_dir_bytes: u64) -> FleetRow {
     let (from, to) = window;
@@ -194,6 +214,17 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
         (Some(a), Some(b)) => probe.steps_between(a.at, b.at),
         _ => steps_in_window,
     };
+    let per_step = |seconds: f64| 1000.0 * seconds / steps_in_samples.max(1) as f64;
+    let mut by_stage: Vec<StageShare> = match (start, end) {
+        (Some(a), Some(b)) => Stage::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, s)| StageShare { stage: s.as_str(), ms_per_step: per_step(b.stage_cpu_seconds[i] - a.stage_cpu_seconds[i]) })
+            .collect(),
+        _ => vec![],
+    };
+    let counted: f64 = by_stage.iter().map(|s| s.ms_per_step).sum();
+    by_stage.push(StageShare { stage: "other", ms_per_step: per_step(cpu) - counted });
     let times = probe.step_times();
     let quantile = |xs: &[f64], q| if xs.is_empty() { f64::NAN } else { crate::stats::quantile_sorted(xs, q) };
     let mb = |b: u64| b as f64 / 1e6;
@@ -204,7 +235,8 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
         ideal_steps_per_s: ideal,
         steps_per_s,
         share_of_ideal: steps_per_s / ideal,
-        cpu_ms_per_step: 1000.0 * cpu / steps_in_samples.max(1) as f64,
+        cpu_ms_per_step: per_step(cpu),
+        cpu_ms_per_step_by_stage: by_stage,
         cpu_cores: cpu / sample_span,
         rss_start_mb: mb(rss_start),
         rss_end_mb: mb(rss_end),
@@ -242,12 +274,15 @@ mod tests {
         assert_eq!(times.len(), 1, "one cell had two steps");
         assert!(times[0] >= 0.02);
         let samples = [
-            ProcessSample { at: 0.0, cpu_seconds: 1.0, rss_bytes: 10_000_000, sockets: 3 },
-            ProcessSample { at: 10.0, cpu_seconds: 1.3, rss_bytes: 12_000_000, sockets: 5 },
+            ProcessSample { at: 0.0, cpu_seconds: 1.0, rss_bytes: 10_000_000, sockets: 3, stage_cpu_seconds: [0.0; Stage::ALL.len()] },
+            ProcessSample { at: 10.0, cpu_seconds: 1.3, rss_bytes: 12_000_000, sockets: 5, stage_cpu_seconds: [0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.09, 0.0] },
         ];
         let row = summarise(2, 4.0, &probe, &samples, (0.0, 10.0), 3000);
         assert_eq!(row.ideal_steps_per_s, 0.5);
         assert!((row.cpu_ms_per_step - 100.0).abs() < 1e-6, "0.3 s of CPU over 3 steps: {}", row.cpu_ms_per_step);
         assert_eq!((row.sockets_peak, row.bytes_per_step), (5, 1000.0));
+        let ms = |name: &str| row.cpu_ms_per_step_by_stage.iter().find(|s| s.stage == name).map(|s| s.ms_per_step).unwrap();
+        assert!((ms("screenshot_decode") - 10.0).abs() < 1e-6 && (ms("journal") - 30.0).abs() < 1e-6);
+        assert!((ms("other") - 60.0).abs() < 1e-6, "what no stage counted: {}", ms("other"));
     }
 }

@@ -16,6 +16,7 @@
 //! it waits. Either way a durable append returns only once its line (and every earlier line) is on
 //! disk.
 
+use crate::cpu_stages::{measure, Stage};
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -211,8 +212,7 @@ impl AppendLog {
 
     /// Append one record as a line; with `durable` (and `sync` on), return only once it is on disk.
     pub fn append<T: Serialize + ?Sized>(&self, record: &T, durable: bool) -> Result<(), Error> {
-        let line = Self::line(record)?;
-        let f = self.write(&line)?;
+        let f = measure(Stage::Journal, || self.write(&Self::line(record)?))?;
         if self.sync && durable {
             self.syncs.fetch_add(1, Ordering::Relaxed);
             f.sync_data().map_err(|e| Error::io(&self.path, e))?;
@@ -224,11 +224,11 @@ impl AppendLog {
     /// instead of syncing by itself.
     pub async fn append_async<T: Serialize + ?Sized>(&self, record: &T, durable: bool) -> Result<(), Error> {
         let Some(group) = self.group.as_ref().filter(|_| self.sync && durable) else { return self.append(record, durable) };
-        let line = Self::line(record)?;
-        let seq = {
+        let seq = measure(Stage::Journal, || -> Result<_, Error> {
+            let line = Self::line(record)?;
             let _f = self.write(&line)?;
-            self.written.load(Ordering::SeqCst)
-        };
+            Ok(self.written.load(Ordering::SeqCst))
+        })?;
         group.wait(seq).await
     }
 

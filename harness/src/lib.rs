@@ -10,9 +10,10 @@
 //! - **The pre-critic loop** ([`run_episode`]) and **the runner** ([`runner::execute`]): a grid of
 //!   cells with bounded concurrency, an append-only journal synced before every action (group
 //!   commit), resume without duplicates, and the limits a run polices itself with ([`limits`]).
-//! - **Measurements of the harness itself**: [`perf`] (the loop and the journal's cost) and
+//! - **Measurements of the harness itself**: [`perf`] (the loop and the journal's cost),
 //!   [`fleet`] (what one coordinator drives against loopback servers, one of which,
-//!   [`model::loopback`], is here).
+//!   [`model::loopback`], is here) and [`cpu_stages`] (the CPU of each stage of a step, counted
+//!   only while a benchmark asks).
 //! - **Statistics** ([`stats`]) and **reports** ([`report`]), pure functions of a run directory.
 //! - **Offline re-use of runs**: finished episodes read back ([`recorded`]) and re-judged by another
 //!   critic ([`replay`]); append-only JSONL files with torn-line recovery ([`jsonl`]).
@@ -34,6 +35,7 @@
 
 pub mod action;
 pub mod component;
+pub mod cpu_stages;
 pub mod episode;
 pub mod error;
 pub mod fleet;

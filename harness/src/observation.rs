@@ -78,6 +78,8 @@ pub type SceneRenderer = fn(&[u8]) -> Result<Vec<u8>, String>;
 #[derive(Clone)]
 pub struct Screenshot {
     id: Arc<str>,
+    /// The id is the SHA-256 of the PNG bytes (a captured screenshot under its own id).
+    id_hashes_png: bool,
     size: Size,
     data: Arc<Shared>,
 }
@@ -89,14 +91,15 @@ struct Shared {
 }
 
 enum ScreenshotData {
-    Png(Vec<u8>),
+    /// Shared with the images prepared from it that send the bytes as they are.
+    Png(Arc<[u8]>),
     /// The pixels were let go: the screenshot left the history window every component reads.
     Released,
     Scene {
         kind: &'static str,
         scene: Vec<u8>,
         render: SceneRenderer,
-        png: OnceLock<Result<Vec<u8>, String>>,
+        png: OnceLock<Result<Arc<[u8]>, String>>,
     },
 }
 
@@ -114,7 +117,7 @@ impl Screenshot {
     /// A screenshot from PNG bytes (what real environments return).
     pub fn from_png(png: Vec<u8>, size: Size) -> Self {
         let id = hex_sha256(&png);
-        Screenshot { id: id.into(), size, data: shared(ScreenshotData::Png(png)) }
+        Screenshot { id: id.into(), id_hashes_png: true, size, data: shared(ScreenshotData::Png(png.into())) }
     }
 
     /// A screenshot described by a scene that `render` turns into a PNG when someone needs pixels.
@@ -125,13 +128,14 @@ impl Screenshot {
         h.update([0]);
         h.update(&scene);
         let id = hex(&h.finalize());
-        Screenshot { id: id.into(), size, data: shared(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }) }
+        Screenshot { id: id.into(), id_hashes_png: false, size, data: shared(ScreenshotData::Scene { kind, scene, render, png: OnceLock::new() }) }
     }
 
     /// The same screenshot under the id it was recorded with. For screenshots read back from a
     /// run directory, whose stored bytes (a re-serialised scene, say) need not hash to the id the
     /// journal refers to.
     pub fn with_recorded_id(mut self, id: &str) -> Self {
+        self.id_hashes_png = self.id_hashes_png && *self.id == *id;
         self.id = id.into();
         self
     }
@@ -150,7 +154,7 @@ impl Screenshot {
     /// entries older than any component reads: an episode's memory stays bounded however long it
     /// runs.
     pub fn released(&self) -> Screenshot {
-        Screenshot { id: self.id.clone(), size: self.size, data: shared(ScreenshotData::Released) }
+        Screenshot { id: self.id.clone(), id_hashes_png: self.id_hashes_png, size: self.size, data: shared(ScreenshotData::Released) }
     }
 
     /// True for a [`Screenshot::released`] one.
@@ -160,12 +164,30 @@ impl Screenshot {
 
     /// The PNG bytes, rendering the scene on first call.
     pub fn png(&self) -> Result<&[u8], String> {
+        self.png_arc().map(|b| &**b)
+    }
+
+    /// [`Screenshot::png`], shared rather than borrowed (an image that sends the bytes as they
+    /// are holds these, not a copy).
+    pub fn png_shared(&self) -> Result<Arc<[u8]>, String> {
+        self.png_arc().cloned()
+    }
+
+    /// Hex SHA-256 of [`Screenshot::png`]: the id itself for a captured screenshot.
+    pub fn png_sha256(&self) -> Result<String, String> {
+        if self.id_hashes_png {
+            return Ok(self.id.to_string());
+        }
+        self.png().map(hex_sha256)
+    }
+
+    fn png_arc(&self) -> Result<&Arc<[u8]>, String> {
         match &self.data.content {
             ScreenshotData::Png(b) => Ok(b),
             ScreenshotData::Released => {
                 Err(format!("screenshot {} was released from memory: it is older than the history screenshots the agent and critic said they read", self.id))
             }
-            ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene)) {
+            ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene).map(Arc::from)) {
                 Ok(b) => Ok(b),
                 Err(e) => Err(e.clone()),
             },
@@ -326,7 +348,7 @@ impl Observation {
 
 /// Lower-case hex SHA-256 of `bytes`.
 pub fn hex_sha256(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
+    crate::cpu_stages::measure(crate::cpu_stages::Stage::ContentHash, || hex(&Sha256::digest(bytes)))
 }
 
 fn hex(bytes: &[u8]) -> String {

@@ -6,6 +6,8 @@
 use std::fmt;
 use std::sync::Arc;
 
+use base64::Engine as _;
+
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::ResizeParams;
@@ -38,6 +40,28 @@ pub struct ImageData {
     pub sha256: String,
     /// Width and height as sent.
     pub size: crate::Size,
+}
+
+impl ImageData {
+    /// Bytes of `mime` whose hex SHA-256 is `sha256`, `size` as the model sees them.
+    pub fn new(mime: &'static str, bytes: Arc<[u8]>, sha256: String, size: crate::Size) -> Self {
+        ImageData { mime, bytes, sha256, size }
+    }
+
+    /// Append the bytes in standard base64 (with padding) to `out`. Not kept: a history
+    /// screenshot's base64 held for the episode would cost a third more memory than its bytes,
+    /// for a saving of well under a millisecond per request.
+    pub fn append_base64(&self, out: &mut Vec<u8>) {
+        let start = out.len();
+        out.resize(start + self.base64_len(), 0);
+        let written = base64::engine::general_purpose::STANDARD.encode_slice(&self.bytes, &mut out[start..]).unwrap_or(0);
+        out.truncate(start + written);
+    }
+
+    /// Length of [`ImageData::append_base64`]'s text.
+    pub fn base64_len(&self) -> usize {
+        self.bytes.len().div_ceil(3) * 4
+    }
 }
 
 impl fmt::Debug for ImageData {

@@ -301,6 +301,10 @@ impl RunDir {
     /// Store a screenshot under its id: pixels if it has them (or `render` asks for them), its
     /// scene otherwise. Writing the same id twice is a no-op.
     pub fn store_screenshot(&self, shot: &Screenshot, render: bool) -> Result<(), Error> {
+        crate::cpu_stages::measure(crate::cpu_stages::Stage::ScreenshotStorage, || self.store_screenshot_now(shot, render))
+    }
+
+    fn store_screenshot_now(&self, shot: &Screenshot, render: bool) -> Result<(), Error> {
         let id = shot.id();
         match shot.scene() {
             Some((kind, scene)) if !render && !shot.is_rendered() => {

@@ -151,6 +151,7 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
         let _ = child.kill();
         bail!("the loopback servers did not start (they said {first_line:?})");
     }
+    harness::cpu_stages::set_counting(true);
     let result = run_levels(&args, &levels, &base);
     let stats = crate::runtime::get()?.block_on(envs::osworld::loopback::fetch_stats(&base));
     drop(child.stdin.take());
@@ -197,6 +198,14 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
             r.step_time_p99_s,
             r.errored
         );
+    }
+    println!("\nCoordinator CPU per step by stage, ms (thread CPU time; `other` is what no stage counts)\n");
+    let stages: Vec<&str> = report.rows.first().map(|r| r.cpu_ms_per_step_by_stage.iter().map(|s| s.stage).collect()).unwrap_or_default();
+    println!("| episodes at once | {} |", stages.join(" | "));
+    println!("|---:|{}", "---:|".repeat(stages.len()));
+    for r in &report.rows {
+        let cells: Vec<String> = r.cpu_ms_per_step_by_stage.iter().map(|s| format!("{:.1}", s.ms_per_step)).collect();
+        println!("| {} | {} |", r.concurrent, cells.join(" | "));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -10,6 +10,7 @@ use tokio::sync::Semaphore;
 
 use super::{wire, ChatRequest, ChatResponse, Endpoint, PriceTable, Provider, ResponseCache};
 use crate::component::{CallFault, ComponentError, ErrorClass, FaultKind};
+use crate::cpu_stages::{self, Stage};
 use crate::record::Usage;
 use crate::retry::{retry_after, Backoff};
 
@@ -116,7 +117,9 @@ impl ModelClient {
                 return Ok(hit);
             }
         }
-        let body = serde_json::to_vec(&wire::request_body(endpoint, req)).map_err(|e| ComponentError::fatal(format!("serialising a request: {e}")))?;
+        // Bytes: every retry sends the same body without copying it (megabytes with screenshots).
+        let body = cpu_stages::measure(Stage::RequestJson, || wire::request_bytes(endpoint, req)).map_err(|e| ComponentError::fatal(e.0))?;
+        let body = bytes::Bytes::from(body);
         let url = wire::url(endpoint);
         let permit = self.limit(endpoint).acquire_owned().await.map_err(|_| ComponentError::fatal("the request limiter was closed"))?;
         let started = Instant::now();
@@ -174,8 +177,8 @@ impl ModelClient {
         Err(ComponentError::new(class, format!("{last} (gave up after {} tries)", endpoint.max_retries + 1)).with_faults(faults))
     }
 
-    async fn try_once(&self, endpoint: &Endpoint, url: &str, body: &[u8]) -> Result<wire::Parsed, TryError> {
-        let mut rb = self.http.post(url).timeout(endpoint.timeout).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.to_vec());
+    async fn try_once(&self, endpoint: &Endpoint, url: &str, body: &bytes::Bytes) -> Result<wire::Parsed, TryError> {
+        let mut rb = self.http.post(url).timeout(endpoint.timeout).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.clone());
         match (endpoint.provider, &endpoint.api_key) {
             (Provider::OpenAi, Some(k)) => rb = rb.bearer_auth(k.expose()),
             (Provider::Anthropic, Some(k)) => rb = rb.header("x-api-key", k.expose()),
@@ -232,10 +235,11 @@ impl ModelClient {
             let message = format!("{what} ({NOT_JSON_TRIES} such answers)");
             return Err(TryError::NotJson { fault: CallFault { kind: FaultKind::NotJson, class: ErrorClass::Transient, message: what }, message });
         }
-        let json: Value = match serde_json::from_str(&text) {
-            Ok(v) => v,
-            Err(e) => return Err(retry(FaultKind::MalformedJson, ErrorClass::Transient, format!("{url}: malformed JSON in the response ({e})"), None)),
-        };
-        wire::parse_response(endpoint.provider, &json).map_err(|e| TryError::Fatal(format!("{url}: unexpected response shape: {e}")))
+        let parsed =
+            cpu_stages::measure(Stage::ResponseJson, || serde_json::from_str::<Value>(&text).map(|json| wire::parse_response(endpoint.provider, &json)));
+        match parsed {
+            Ok(shape) => shape.map_err(|e| TryError::Fatal(format!("{url}: unexpected response shape: {e}"))),
+            Err(e) => Err(retry(FaultKind::MalformedJson, ErrorClass::Transient, format!("{url}: malformed JSON in the response ({e})"), None)),
+        }
     }
 }

@@ -21,6 +21,7 @@ use ::image::{DynamicImage, ImageEncoder, RgbImage};
 use fast_image_resize as fr;
 
 use super::{ImageData, ImagePolicy};
+use crate::cpu_stages::{measure, Stage};
 use crate::geometry::{smart_resize, Size};
 use crate::observation::{hex_sha256, Screenshot};
 
@@ -107,35 +108,53 @@ fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size,
 /// Decode `bytes` to RGBX (4 bytes a pixel, the fourth 255): PNGs straight from the `png` crate,
 /// palettes and grey expanded, transparency pasted on white; other formats through `image`.
 /// Four-byte pixels are what the SIMD resizer and JPEG encoder are fastest on.
+///
+/// An opaque RGB PNG (what screenshots are) is decoded as RGB and widened here: the `png` crate's
+/// own `ALPHA` transform widens row by row at a third of the speed (at 1920x1080 it cost 7 of the
+/// 10 ms a decode took).
 pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
     if bytes.starts_with(b"\x89PNG") {
         let mut d = png::Decoder::new(std::io::Cursor::new(bytes));
-        d.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16 | png::Transformations::ALPHA);
+        d.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = d.read_info().map_err(|e| ImageError(e.to_string()))?;
         let len = reader.output_buffer_size().ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
         let mut buf = vec![0u8; len];
         let info = reader.next_frame(&mut buf).map_err(|e| ImageError(e.to_string()))?;
         buf.truncate(info.buffer_size());
         let size = Size::new(info.width, info.height);
+        let over_white = |c: u8, a: u8| ((u16::from(c) * u16::from(a) + 255 * (255 - u16::from(a))) / 255) as u8;
+        let pixels = buf.len() / info.color_type.samples().max(1);
         let rgbx = match info.color_type {
+            png::ColorType::Rgb => {
+                let mut out = vec![255u8; pixels * 4];
+                for (o, p) in out.chunks_exact_mut(4).zip(buf.chunks_exact(3)) {
+                    o[..3].copy_from_slice(p);
+                }
+                out
+            }
             png::ColorType::Rgba => {
                 for p in buf.chunks_exact_mut(4) {
                     if p[3] != 255 {
-                        let a = u16::from(p[3]);
+                        let a = p[3];
                         for c in &mut p[..3] {
-                            *c = ((u16::from(*c) * a + 255 * (255 - a)) / 255) as u8;
+                            *c = over_white(*c, a);
                         }
                         p[3] = 255;
                     }
                 }
                 buf
             }
+            png::ColorType::Grayscale => {
+                let mut out = vec![255u8; pixels * 4];
+                for (o, &v) in out.chunks_exact_mut(4).zip(buf.iter()) {
+                    o[..3].fill(v);
+                }
+                out
+            }
             png::ColorType::GrayscaleAlpha => {
-                let mut out = Vec::with_capacity(buf.len() * 2);
-                for p in buf.chunks_exact(2) {
-                    let a = u16::from(p[1]);
-                    let v = ((u16::from(p[0]) * a + 255 * (255 - a)) / 255) as u8;
-                    out.extend_from_slice(&[v, v, v, 255]);
+                let mut out = vec![255u8; pixels * 4];
+                for (o, p) in out.chunks_exact_mut(4).zip(buf.chunks_exact(2)) {
+                    o[..3].fill(over_white(p[0], p[1]));
                 }
                 out
             }
@@ -192,31 +211,49 @@ fn encode_jpeg_pixels(px: &[u8], size: Size, kind: jpeg_encoder::ColorType, qual
 
 /// `shot` prepared under `policy`, once per screenshot and policy (see the module docs).
 pub fn prepare_screenshot(shot: &Screenshot, policy: ImagePolicy) -> Result<ImageData, ImageError> {
-    shot.prepared(policy, |png| prepare(png, shot.size(), policy))
+    shot.prepared(policy, |png| {
+        if passes_through(shot.size(), policy)? {
+            return Ok(ImageData::new("image/png", shot.png_shared()?, shot.png_sha256()?, shot.size()));
+        }
+        prepare(png, shot.size(), policy)
+    })
+}
+
+/// The size a model should get under `policy` is the screenshot's and no re-encoding is asked for:
+/// the PNG goes as it came.
+fn passes_through(original: Size, policy: ImagePolicy) -> Result<bool, ImageError> {
+    Ok(target_size(original, policy)? == original && policy.jpeg_quality.is_none())
+}
+
+fn target_size(original: Size, policy: ImagePolicy) -> Result<Size, ImageError> {
+    match policy.resize {
+        Some(params) => smart_resize(original, params).map_err(|e| ImageError(e.to_string())),
+        None => Ok(original),
+    }
 }
 
 /// Prepare a PNG screenshot for sending under `policy`, from scratch. Returns the bytes and the
 /// size the model sees (coordinates in prompts refer to it).
 pub fn prepare(png: &[u8], original: Size, policy: ImagePolicy) -> Result<ImageData, ImageError> {
-    let target = match policy.resize {
-        Some(params) => smart_resize(original, params).map_err(|e| ImageError(e.to_string()))?,
-        None => original,
-    };
-    if target == original && policy.jpeg_quality.is_none() {
+    let target = target_size(original, policy)?;
+    if passes_through(original, policy)? {
         // Already what the model should get: send the bytes untouched.
-        return Ok(ImageData { mime: "image/png", bytes: Arc::from(png), sha256: hex_sha256(png), size: original });
+        return Ok(ImageData::new("image/png", Arc::from(png), hex_sha256(png), original));
     }
-    let (rgbx, size) = decode_rgbx(png)?;
-    let px = resize_rgbx(rgbx, size, target)?;
-    let (mime, bytes) = match policy.jpeg_quality {
-        Some(q) => ("image/jpeg", encode_jpeg_rgbx(&px, target, q)?),
-        None => {
-            let rgb: Vec<u8> = px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
-            let img = RgbImage::from_raw(target.width, target.height, rgb).ok_or_else(|| ImageError("resized buffer of the wrong size".into()))?;
-            ("image/png", encode_png(&img)?)
-        }
-    };
-    Ok(ImageData { mime, sha256: hex_sha256(&bytes), bytes: Arc::from(bytes), size: target })
+    let (rgbx, size) = measure(Stage::ScreenshotDecode, || decode_rgbx(png))?;
+    let px = measure(Stage::ScreenshotResize, || resize_rgbx(rgbx, size, target))?;
+    let (mime, bytes) = measure(Stage::ScreenshotEncode, || -> Result<_, ImageError> {
+        Ok(match policy.jpeg_quality {
+            Some(q) => ("image/jpeg", encode_jpeg_rgbx(&px, target, q)?),
+            None => {
+                let rgb: Vec<u8> = px.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
+                let img = RgbImage::from_raw(target.width, target.height, rgb).ok_or_else(|| ImageError("resized buffer of the wrong size".into()))?;
+                ("image/png", encode_png(&img)?)
+            }
+        })
+    })?;
+    let sha256 = hex_sha256(&bytes);
+    Ok(ImageData::new(mime, Arc::from(bytes), sha256, target))
 }
 
 #[cfg(test)]
@@ -266,5 +303,67 @@ mod tests {
         let c = copy.prepared(ImagePolicy::NATIVE_PNG, |png| prepare(png, Size::new(300, 200), ImagePolicy::NATIVE_PNG)).unwrap();
         assert_ne!(a.mime, c.mime, "another policy is another preparation");
         assert_eq!(calls, 1);
+    }
+
+    #[test]
+    fn a_png_sent_as_it_came_shares_the_screenshots_bytes_and_id() {
+        let shot = Screenshot::from_png(png(64, 32), Size::new(64, 32));
+        let d = prepare_screenshot(&shot, ImagePolicy::NATIVE_PNG).unwrap();
+        assert!(Arc::ptr_eq(&d.bytes, &shot.png_shared().unwrap()), "no second copy of the bytes");
+        assert_eq!(d.sha256, shot.id());
+        assert_eq!(d.sha256, hex_sha256(shot.png().unwrap()));
+        let renamed = Screenshot::from_png(png(64, 32), Size::new(64, 32)).with_recorded_id(&"0".repeat(64));
+        assert_eq!(prepare_screenshot(&renamed, ImagePolicy::NATIVE_PNG).unwrap().sha256, shot.id(), "a recorded id is not the bytes' hash");
+    }
+
+    /// A PNG of `color` (8 bits a sample unless `sixteen`), with `samples` per pixel given in order,
+    /// and a palette and its transparency for indexed images.
+    fn png_of(color: png::ColorType, sixteen: bool, w: u32, h: u32, data: &[u8], palette: Option<(&[u8], &[u8])>) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut e = png::Encoder::new(&mut out, w, h);
+        e.set_color(color);
+        e.set_depth(if sixteen { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
+        if let Some((plte, trns)) = palette {
+            e.set_palette(plte.to_vec());
+            e.set_trns(trns.to_vec());
+        }
+        e.write_header().unwrap().write_image_data(data).unwrap();
+        out
+    }
+
+    #[test]
+    fn every_png_layout_decodes_to_the_rgbx_the_image_crate_gives_on_white() {
+        let (w, h) = (5u32, 3u32);
+        let n = (w * h) as usize;
+        let ramp = |k: usize| -> Vec<u8> { (0..n * k).map(|i| (i * 37 % 256) as u8).collect() };
+        let cases = [
+            ("rgb", png_of(png::ColorType::Rgb, false, w, h, &ramp(3), None)),
+            ("rgba, partly transparent", png_of(png::ColorType::Rgba, false, w, h, &ramp(4), None)),
+            ("grey", png_of(png::ColorType::Grayscale, false, w, h, &ramp(1), None)),
+            ("grey and alpha", png_of(png::ColorType::GrayscaleAlpha, false, w, h, &ramp(2), None)),
+            (
+                "palette with transparency",
+                png_of(
+                    png::ColorType::Indexed,
+                    false,
+                    w,
+                    h,
+                    &(0..n).map(|i| (i % 3) as u8).collect::<Vec<_>>(),
+                    Some((&[255, 0, 0, 0, 255, 0, 10, 20, 30], &[255, 128, 0])),
+                ),
+            ),
+        ];
+        for (name, bytes) in cases {
+            let (rgbx, size) = decode_rgbx(&bytes).unwrap();
+            assert_eq!(size, Size::new(w, h), "{name}");
+            let expected: Vec<u8> = decode_rgb(&bytes).unwrap().as_raw().chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+            assert_eq!(rgbx, expected, "{name}");
+        }
+        // Sixteen bits keep their high byte, as Pillow's `RGB;16B` unpacker does (the image
+        // crate rounds instead).
+        let wide = ramp(6);
+        let (rgbx, _) = decode_rgbx(&png_of(png::ColorType::Rgb, true, w, h, &wide, None)).unwrap();
+        let high: Vec<u8> = wide.chunks_exact(6).flat_map(|p| [p[0], p[2], p[4], 255]).collect();
+        assert_eq!(rgbx, high, "16-bit rgb");
     }
 }

@@ -5,10 +5,12 @@
 //! joined into the top-level `system` field, images as base64 `image` blocks, the text of all
 //! `text` blocks joined with newlines and trimmed (as `OaiInferencer.predict` does).
 
-use base64::Engine as _;
+use std::hash::BuildHasher as _;
+use std::sync::OnceLock;
+
 use serde_json::{json, Map, Value};
 
-use super::{ChatMessage, ChatRequest, Endpoint, Part, Provider, Role, TokenLogprob};
+use super::{ChatMessage, ChatRequest, Endpoint, ImageData, Part, Provider, Role, TokenLogprob};
 
 /// What went wrong reading a response body.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -23,11 +25,28 @@ fn role_name(r: Role) -> &'static str {
     }
 }
 
-fn data_uri(img: &super::ImageData) -> String {
-    format!("data:{};base64,{}", img.mime, base64::engine::general_purpose::STANDARD.encode(&img.bytes))
+/// How a protocol writes an image's bytes into its body.
+#[derive(Debug, Clone, Copy)]
+enum ImageText {
+    /// `data:MIME;base64,…` (OpenAI's `image_url`).
+    DataUri,
+    /// The base64 alone (Anthropic's `source.data`).
+    Base64,
 }
 
-fn openai_message(m: &ChatMessage) -> Value {
+impl ImageText {
+    fn prefix(self, img: &ImageData) -> String {
+        match self {
+            ImageText::DataUri => format!("data:{};base64,", img.mime),
+            ImageText::Base64 => String::new(),
+        }
+    }
+}
+
+/// Writes one image part's text as a JSON value (the inline text, or a placeholder for it).
+type ImageWriter<'a> = dyn FnMut(&ImageData, ImageText) -> Value + 'a;
+
+fn openai_message(m: &ChatMessage, image: &mut ImageWriter<'_>) -> Value {
     let only_text = m.content.iter().all(|p| matches!(p, Part::Text(_)));
     if m.role == Role::Assistant && only_text {
         let text: String = m.content.iter().filter_map(|p| if let Part::Text(t) = p { Some(t.as_str()) } else { None }).collect();
@@ -38,7 +57,7 @@ fn openai_message(m: &ChatMessage) -> Value {
         .iter()
         .map(|p| match p {
             Part::Text(t) => json!({"type": "text", "text": t}),
-            Part::Image(img) => json!({"type": "image_url", "image_url": {"url": data_uri(img)}}),
+            Part::Image(img) => json!({"type": "image_url", "image_url": {"url": image(img, ImageText::DataUri)}}),
         })
         .collect();
     json!({"role": role_name(m.role), "content": parts})
@@ -46,12 +65,70 @@ fn openai_message(m: &ChatMessage) -> Value {
 
 /// The JSON body for `endpoint` (images inline).
 pub fn request_body(endpoint: &Endpoint, req: &ChatRequest) -> Value {
+    body_with(endpoint, req, &mut |img, text| {
+        let mut s = text.prefix(img).into_bytes();
+        img.append_base64(&mut s);
+        // Base64 and the prefix are ASCII.
+        Value::String(String::from_utf8_lossy(&s).into_owned())
+    })
+}
+
+/// [`request_body`] serialised: the same bytes as `serde_json::to_vec(&request_body(..))`, made
+/// without putting each image's base64 (megabytes a screenshot, several screenshots a request)
+/// into a JSON string to be scanned for escapes and copied again. The body is serialised with a
+/// placeholder per image, then each image's base64 is written where its placeholder was. Base64
+/// and MIME types need no JSON escapes, so the result is what escaping would have given.
+pub fn request_bytes(endpoint: &Endpoint, req: &ChatRequest) -> Result<Vec<u8>, WireError> {
+    // A placeholder carries a NUL and a per-process random number, so no request text can spell one.
+    static NONCE: OnceLock<u64> = OnceLock::new();
+    let nonce = *NONCE.get_or_init(|| std::collections::hash_map::RandomState::new().hash_one(std::process::id()));
+    let mut images: Vec<(ImageData, ImageText)> = Vec::new();
+    let skeleton = body_with(endpoint, req, &mut |img, text| {
+        let placeholder = Value::String(format!("\0precritic-image-{nonce:016x}-{}", images.len()));
+        images.push((img.clone(), text));
+        placeholder
+    });
+    let skeleton = serde_json::to_vec(&skeleton).map_err(|e| WireError(format!("serialising a request: {e}")))?;
+    if images.is_empty() {
+        return Ok(skeleton);
+    }
+    let marker = format!("\"\\u0000precritic-image-{nonce:016x}-");
+    let prefixes: Vec<String> = images.iter().map(|(img, text)| text.prefix(img)).collect();
+    let payload: usize = images.iter().zip(&prefixes).map(|((img, _), p)| p.len() + img.base64_len()).sum();
+    let mut out = Vec::with_capacity(skeleton.len() + payload);
+    let finder = memchr::memmem::Finder::new(marker.as_bytes());
+    let mut rest = &skeleton[..];
+    let mut written = 0;
+    while let Some(at) = finder.find(rest) {
+        out.extend_from_slice(&rest[..at]);
+        let after = &rest[at + marker.len()..];
+        let index = memchr::memchr(b'"', after)
+            .and_then(|close| Some((close, std::str::from_utf8(&after[..close]).ok()?.parse::<usize>().ok()?)))
+            .filter(|(_, index)| *index == written);
+        let Some((close, index)) = index else {
+            return Err(WireError("an image placeholder in a request body is out of order".into()));
+        };
+        out.push(b'"');
+        out.extend_from_slice(prefixes[index].as_bytes());
+        images[index].0.append_base64(&mut out);
+        out.push(b'"');
+        written += 1;
+        rest = &after[close + 1..];
+    }
+    out.extend_from_slice(rest);
+    if written != images.len() {
+        return Err(WireError(format!("{} of {} image placeholders were found in a request body", written, images.len())));
+    }
+    Ok(out)
+}
+
+fn body_with(endpoint: &Endpoint, req: &ChatRequest, image: &mut ImageWriter<'_>) -> Value {
     let g = &req.generation;
     match endpoint.provider {
         Provider::OpenAi => {
             let mut body = Map::new();
             body.insert("model".into(), json!(endpoint.model));
-            body.insert("messages".into(), Value::Array(req.messages.iter().map(openai_message).collect()));
+            body.insert("messages".into(), Value::Array(req.messages.iter().map(|m| openai_message(m, image)).collect()));
             if let Some(t) = g.temperature {
                 body.insert("temperature".into(), json!(t));
             }
@@ -94,7 +171,7 @@ pub fn request_body(endpoint: &Endpoint, req: &ChatRequest) -> Value {
                             Part::Image(img) => json!({"type": "image", "source": {
                                 "type": "base64",
                                 "media_type": img.mime,
-                                "data": base64::engine::general_purpose::STANDARD.encode(&img.bytes),
+                                "data": image(img, ImageText::Base64),
                             }}),
                         })
                         .collect();
@@ -261,7 +338,7 @@ mod tests {
                 ChatMessage {
                     role: Role::User,
                     content: vec![
-                        Part::Image(ImageData { mime: "image/png", bytes: Arc::from(&b"\x89PNG"[..]), sha256: "ab".repeat(32), size: crate::Size::new(1, 1) }),
+                        Part::Image(ImageData::new("image/png", Arc::from(&b"\x89PNG"[..]), "ab".repeat(32), crate::Size::new(1, 1))),
                         Part::Text("judge".into()),
                     ],
                 },
@@ -280,6 +357,31 @@ mod tests {
         assert_eq!(b["logprobs"], true);
         assert_eq!(b["top_logprobs"], 5);
         assert_eq!(url(&e), "http://h/v1/chat/completions");
+    }
+
+    #[test]
+    fn the_spliced_body_is_the_serialised_body_byte_for_byte() {
+        let shot = |seed: u8, len: usize| {
+            ImageData::new("image/jpeg", (0..len).map(|i| (i as u8).wrapping_mul(seed)).collect::<Vec<u8>>().into(), "cd".repeat(32), crate::Size::new(3, 2))
+        };
+        let mut r = req();
+        // Text that looks like a placeholder (without this process's number) stays text.
+        r.messages[1].content.push(Part::Text("\0precritic-image-0000000000000000-0 \"quoted\" \\ é".into()));
+        r.messages.push(ChatMessage { role: Role::User, content: vec![Part::Image(shot(7, 1000)), Part::Text("and".into()), Part::Image(shot(13, 4097))] });
+        for provider in [Provider::OpenAi, Provider::Anthropic] {
+            let e = Endpoint::new(provider, "http://h/v1/", "m", None);
+            let expected = serde_json::to_vec(&request_body(&e, &r)).unwrap();
+            assert_eq!(String::from_utf8(request_bytes(&e, &r).unwrap()).unwrap(), String::from_utf8(expected).unwrap(), "{provider:?}");
+        }
+        // And the base64 is the bytes' (4 097 bytes: padding).
+        use base64::Engine as _;
+        let e = Endpoint::new(Provider::OpenAi, "http://h/v1/", "m", None);
+        let body: Value = serde_json::from_slice(&request_bytes(&e, &r).unwrap()).unwrap();
+        let url = body["messages"][2]["content"][2]["image_url"]["url"].as_str().unwrap();
+        let decoded = base64::engine::general_purpose::STANDARD.decode(url.strip_prefix("data:image/jpeg;base64,").unwrap()).unwrap();
+        assert_eq!(decoded, &*shot(13, 4097).bytes);
+        let text_only = ChatRequest { messages: vec![ChatMessage::text(Role::User, "hi")], generation: Generation::default() };
+        assert_eq!(request_bytes(&e, &text_only).unwrap(), serde_json::to_vec(&request_body(&e, &text_only)).unwrap());
     }
 
     #[test]
