@@ -86,8 +86,15 @@ pub struct Screenshot {
 
 struct Shared {
     content: ScreenshotData,
-    /// Images prepared for model calls, one per policy.
-    prepared: Mutex<Vec<(ImagePolicy, ImageData)>>,
+    /// Images prepared for model calls, one per policy, each with whether it was asked for since
+    /// the last [`Screenshot::drop_unused_prepared`].
+    prepared: Mutex<Vec<Prepared>>,
+}
+
+struct Prepared {
+    policy: ImagePolicy,
+    image: ImageData,
+    used: bool,
 }
 
 enum ScreenshotData {
@@ -219,12 +226,30 @@ impl Screenshot {
         E: From<String>,
     {
         let mut memo = self.data.prepared.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some((_, hit)) = memo.iter().find(|(p, _)| *p == policy) {
-            return Ok(hit.clone());
+        if let Some(hit) = memo.iter_mut().find(|p| p.policy == policy) {
+            hit.used = true;
+            return Ok(hit.image.clone());
         }
         let image = prepare(self.png().map_err(E::from)?)?;
-        memo.push((policy, image.clone()));
+        memo.push(Prepared { policy, image: image.clone(), used: true });
         Ok(image)
+    }
+
+    /// Let go of the prepared images nobody asked for since the last call (and start counting
+    /// afresh). The loop calls it on its history screenshots once a step: what the agent reads
+    /// every step stays, the critic's preparation of a screen it judged (critics read no history)
+    /// goes. Asking again later prepares again.
+    pub fn drop_unused_prepared(&self) {
+        let mut memo = self.data.prepared.lock().unwrap_or_else(|p| p.into_inner());
+        memo.retain(|p| p.used);
+        for p in memo.iter_mut() {
+            p.used = false;
+        }
+    }
+
+    /// How many prepared images this screenshot holds.
+    pub fn prepared_count(&self) -> usize {
+        self.data.prepared.lock().unwrap_or_else(|p| p.into_inner()).len()
     }
 
     /// A reference for journals and reports.

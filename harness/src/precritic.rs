@@ -222,6 +222,11 @@ pub async fn run_episode(
         if let Some(old) = history.len().checked_sub(keep.saturating_add(1)).and_then(|i| history.get_mut(i)) {
             old.screenshot = old.screenshot.released();
         }
+        // And the window's screenshots keep only the images asked for during this step (the one
+        // just pushed keeps all it was prepared as; from the next step on, what history needs).
+        for entry in history.iter().rev().take(keep) {
+            entry.screenshot.drop_unused_prepared();
+        }
         obs = transition.observation;
         if config.sleep_after_action_ms > 0 {
             tokio::time::sleep(Duration::from_millis(config.sleep_after_action_ms)).await;

@@ -474,3 +474,74 @@ async fn history_screenshots_past_the_window_the_components_read_are_released() 
         assert!(pixels.iter().rev().skip(2).all(|p| !p), "step {}: older ones are released: {pixels:?}", step + 1);
     }
 }
+
+/// Prepares every history screenshot (as UI-TARS sends them) and records, before it does, how many
+/// prepared images each one holds.
+struct PreparingAgent {
+    held: Mutex<Vec<Vec<usize>>>,
+}
+
+fn fake_prepare(png: &[u8]) -> Result<harness::model::ImageData, String> {
+    Ok(harness::model::ImageData::new("image/png", Arc::from(png), "ab".repeat(32), Size::new(10, 10)))
+}
+
+#[async_trait]
+impl Agent for PreparingAgent {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("preparing", "prepares its history screenshots")
+    }
+    async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
+        self.held.lock().unwrap().push(ctx.history.iter().map(|h| h.screenshot.prepared_count()).collect());
+        for shot in std::iter::once(&ctx.observation.screenshot).chain(ctx.history.iter().rev().take(3).map(|h| &h.screenshot)) {
+            shot.prepared(harness::model::ImagePolicy::NATIVE_PNG, fake_prepare).unwrap();
+        }
+        Ok(if ctx.history.len() < 4 { p(click(1.0)) } else { p(stop()) })
+    }
+    fn history_screenshots(&self) -> usize {
+        3
+    }
+}
+
+/// Prepares the screen it judges under another policy (as OS-Oracle's client does) and reads no
+/// history.
+struct PreparingCritic;
+
+#[async_trait]
+impl Critic for PreparingCritic {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("preparing", "prepares the current screenshot")
+    }
+    async fn judge(&self, ctx: &CriticContext<'_>, _: &Proposal) -> Result<Critique, ComponentError> {
+        ctx.observation.screenshot.prepared(harness::model::ImagePolicy::OS_ORACLE_API, fake_prepare).unwrap();
+        Ok(Critique::new("fine", Verdict::Yes))
+    }
+}
+
+#[tokio::test]
+async fn history_screenshots_keep_only_the_images_still_asked_for() {
+    let agent = PreparingAgent { held: Mutex::new(vec![]) };
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
+    let t = TaskInfo { max_steps: Some(10), ..task() };
+    let config = LoopConfig::default();
+    let setup = EpisodeSetup { task: &t, seed: 1, config: &config };
+    harness::run_episode(&mut env, &agent, &PreparingCritic, setup, &mut Recorder(rec)).await.unwrap();
+    let held = agent.held.into_inner().unwrap();
+    assert_eq!(held.len(), 5);
+    for (step, counts) in held.iter().enumerate() {
+        // The screen of the step before still holds the agent's and the critic's images; older ones
+        // in the window only the agent's, which it asks for every step; past the window, nothing.
+        let expected: Vec<usize> = (0..step)
+            .map(|i| {
+                if i + 1 == step {
+                    2
+                } else if i + 3 < step {
+                    0
+                } else {
+                    1
+                }
+            })
+            .collect();
+        assert_eq!(counts, &expected, "step {}", step + 1);
+    }
+}
