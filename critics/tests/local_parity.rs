@@ -119,6 +119,17 @@ fn prefill_logits_greedy_and_p_yes_match_transformers() {
         let want_p = c["p_yes"].as_f64().unwrap();
         eprintln!("case {case}: p(Yes) {p} vs transformers {want_p}");
         assert!((p - want_p).abs() < 1e-4, "case {case}: p(Yes) {p} vs {want_p}");
+
+        // The same p(Yes) from the prompt's cache, running only the critique prefix's tokens.
+        let continued = m.continued(&prompt, c["score_prefix"].as_str().unwrap()).unwrap();
+        assert_eq!(continued.ids, scored.ids, "case {case}: continued ids");
+        let mut prompt_cache = Cache::default();
+        m.model.prefill(&prompt.ids, prompt.pixel_values.as_ref(), &prompt.grids, &mut prompt_cache, false).unwrap();
+        assert!(m.shares_prefix(&prompt, &prompt_cache, &continued), "case {case}: the critique should extend the prompt's cache");
+        let shared = m.p_yes_after(&prompt, &prompt_cache, &continued, y, n).unwrap();
+        eprintln!("case {case}: p(Yes) from the prompt's cache {shared} vs one prefill {p}");
+        assert!((shared - want_p).abs() < 1e-4 && (shared - p).abs() < 1e-5, "case {case}: p(Yes) {shared} from the cache vs {p} ({want_p})");
+        assert_eq!(prompt_cache.len, prompt.ids.len(), "the prompt's cache is left as it was");
     }
 }
 

@@ -58,6 +58,7 @@ pub mod record;
 pub mod recorded;
 pub mod replay;
 pub mod report;
+pub mod resample;
 pub mod retry;
 pub mod rng;
 pub mod rundir;

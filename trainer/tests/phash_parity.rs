@@ -1,10 +1,10 @@
 //! precritic's `phash` against `imagehash.phash` on the 249 shipped simulator screenshots
 //! (goldens made by `scripts/golden_phash.py`, which runs imagehash itself).
 //!
-//! The resize differs from Pillow's by at most a level on a few pixels (see
-//! harness/tests/image_parity.rs), so two coefficients either side of the median can trade places
-//! (two bits, as the hash always has 32 ones): the test demands the exact hash on at least 98 % of
-//! the screens (measured: 247 of 249) and at most one such swap on any.
+//! The reduction to 32x32 is Pillow's own integer arithmetic (its taps, its 8-bit rounding
+//! between the passes, Pillow 13's pass order), so every hash must be exact; a DCT coefficient
+//! that ties the median could still flip a pair of bits, which would show here as a failure
+//! naming the screen.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -30,7 +30,5 @@ fn phash_matches_imagehash_on_the_shipped_screens() {
         }
         worst = worst.max(d);
     }
-    assert!(worst <= 2, "{off:#?}");
-    assert!(exact * 100 >= hashes.len() * 98, "only {exact} of {} exact: {off:#?}", hashes.len());
-    eprintln!("{exact} of {} hashes exact; {off:?}", hashes.len());
+    assert!(off.is_empty(), "{exact} of {} exact, worst {worst} bits: {off:#?}", hashes.len());
 }

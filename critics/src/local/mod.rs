@@ -319,6 +319,23 @@ impl LocalModel {
             1 => pixels.pop(),
             _ => Some(Tensor::cat(&pixels, 0)?),
         };
+        let ids = self.expand_image_pads(ids, &tokens)?;
+        Ok(Prompt { ids, pixel_values, grids, rendered })
+    }
+
+    /// `prompt` with `more` appended to its rendered text (an assistant prefix after the
+    /// generation prompt): tokenized afresh as [`LocalModel::prompt`] would, its images reused
+    /// as they were prepared rather than decoded and resampled again.
+    pub fn continued(&self, prompt: &Prompt, more: &str) -> Result<Prompt, LocalError> {
+        let rendered = format!("{}{more}", prompt.rendered);
+        let merge = self.model.config.vision.spatial_merge_size;
+        let tokens: Vec<usize> = prompt.grids.iter().map(|g| g[0] * g[1] * g[2] / (merge * merge)).collect();
+        let ids = self.expand_image_pads(self.encode(&rendered)?, &tokens)?;
+        Ok(Prompt { ids, pixel_values: prompt.pixel_values.clone(), grids: prompt.grids.clone(), rendered })
+    }
+
+    /// Each `<|image_pad|>` of `ids` widened to its image's token count, in order.
+    fn expand_image_pads(&self, ids: Vec<u32>, tokens: &[usize]) -> Result<Vec<u32>, LocalError> {
         let pad = self.model.config.image_token_id;
         let mut expanded = Vec::with_capacity(ids.len() + tokens.iter().sum::<usize>());
         let mut next_image = 0;
@@ -326,17 +343,17 @@ impl LocalModel {
             if id == pad {
                 let n = *tokens
                     .get(next_image)
-                    .ok_or_else(|| LocalError::Input(format!("the prompt text holds more image placeholders than the {} image(s) given", images.len())))?;
+                    .ok_or_else(|| LocalError::Input(format!("the prompt text holds more image placeholders than the {} image(s) given", tokens.len())))?;
                 expanded.extend(std::iter::repeat_n(pad, n));
                 next_image += 1;
             } else {
                 expanded.push(id);
             }
         }
-        if next_image != images.len() {
-            return Err(LocalError::Input(format!("{next_image} image placeholder(s) in the prompt but {} image(s) given", images.len())));
+        if next_image != tokens.len() {
+            return Err(LocalError::Input(format!("{next_image} image placeholder(s) in the prompt but {} image(s) given", tokens.len())));
         }
-        Ok(Prompt { ids: expanded, pixel_values, grids, rendered })
+        Ok(expanded)
     }
 
     /// The next token from `logits`: the first maximum when greedy, else a nucleus sample.
@@ -490,6 +507,31 @@ impl LocalModel {
         Ok(1.0 / (1.0 + (ln - ly).exp()))
     }
 
+    /// [`LocalModel::p_yes_next`] after `scored`, sharing the work already done for `prompt`
+    /// (whose key/value cache `prompt_cache` is): when `scored` begins with `prompt`'s tokens
+    /// and images (a critique's prompt followed by the critique), only the tokens after them
+    /// are run, instead of prefilling the image and the whole prompt again. Otherwise the whole
+    /// of `scored` is prefilled.
+    pub fn p_yes_after(&self, prompt: &Prompt, prompt_cache: &Cache, scored: &Prompt, yes: u32, no: u32) -> Result<f64, LocalError> {
+        if !self.shares_prefix(prompt, prompt_cache, scored) {
+            return self.p_yes_next(scored, yes, no);
+        }
+        let mut cache = prompt_cache.clone();
+        let logits: Vec<f32> = self.model.extend(&scored.ids[prompt.ids.len()..], &mut cache, false)?.squeeze(0)?.to_vec1()?;
+        let (ly, ln) = (log_softmax_at(&logits, yes as usize), log_softmax_at(&logits, no as usize));
+        Ok(1.0 / (1.0 + (ln - ly).exp()))
+    }
+
+    /// Whether [`LocalModel::p_yes_after`] can start from `prompt_cache`: it caches all of
+    /// `prompt`, and `scored` is `prompt`'s tokens and images followed by text only.
+    pub fn shares_prefix(&self, prompt: &Prompt, prompt_cache: &Cache, scored: &Prompt) -> bool {
+        prompt_cache.len == prompt.ids.len()
+            && scored.ids.len() > prompt.ids.len()
+            && scored.ids.starts_with(&prompt.ids)
+            && scored.grids == prompt.grids
+            && scored.ids[prompt.ids.len()..].iter().all(|&id| id != self.model.config.image_token_id)
+    }
+
     /// Log-probabilities of `continuation` after `prompt`, token by token.
     pub fn sequence_logprobs(&self, prompt: &Prompt, continuation: &[u32]) -> Result<Vec<f64>, LocalError> {
         if continuation.is_empty() {
@@ -511,10 +553,20 @@ impl LocalModel {
     /// and answer it with the likelier of " Yes" / " No" (constrained decoding of the verdict);
     /// the completed text and p(Yes). `None` when the tokenizer has no single-token answers.
     pub fn forced_verdict(&self, system: &str, user_text: &str, image: Option<&[u8]>, critique: &str) -> Result<Option<(String, f64)>, LocalError> {
+        self.forced_verdict_after(&self.prompt(system, user_text, image, "")?, None, critique)
+    }
+
+    /// [`LocalModel::forced_verdict`] of a critique generated after `prompt`; with the prompt's
+    /// key/value cache, only the critique and the question are run ([`LocalModel::p_yes_after`]).
+    pub fn forced_verdict_after(&self, prompt: &Prompt, prompt_cache: Option<&Cache>, critique: &str) -> Result<Option<(String, f64)>, LocalError> {
         let (Some(yes), Some(no)) = (self.single_token(" Yes"), self.single_token(" No")) else { return Ok(None) };
         let trimmed = critique.trim_end();
         let prefix = if trimmed.is_empty() { format!("Verification: {VERDICT_QUESTION}") } else { format!("{trimmed}\nVerification: {VERDICT_QUESTION}") };
-        let p = self.p_yes_next(&self.prompt(system, user_text, image, &prefix)?, yes, no)?;
+        let scored = self.continued(prompt, &prefix)?;
+        let p = match prompt_cache {
+            Some(cache) => self.p_yes_after(prompt, cache, &scored, yes, no)?,
+            None => self.p_yes_next(&scored, yes, no)?,
+        };
         Ok(Some((format!("{prefix}{}", if p >= 0.5 { " Yes" } else { " No" }), p)))
     }
 
@@ -537,7 +589,16 @@ const VERDICT_QUESTION: &str = "Does this action contribute to the completion of
 struct Job {
     prompt: Prompt,
     sampling: Sampling,
-    reply: tokio::sync::oneshot::Sender<Result<Vec<u32>, String>>,
+    reply: tokio::sync::oneshot::Sender<Result<Generation, String>>,
+}
+
+/// What the batching worker hands back: the new tokens, and the prompt with its key/value cache
+/// (the prompt's tokens only), so that reading p(Yes) after the critique runs only the critique's
+/// tokens ([`LocalModel::p_yes_after`]).
+struct Generation {
+    ids: Vec<u32>,
+    prompt: Prompt,
+    prompt_cache: Cache,
 }
 
 /// A row of the worker's running batch.
@@ -545,6 +606,14 @@ struct Row {
     job: Job,
     rng: Rng,
     ids: Vec<u32>,
+    prompt_cache: Cache,
+}
+
+impl Row {
+    fn finish(self) {
+        let Row { job, ids, prompt_cache, .. } = self;
+        let _ = job.reply.send(Ok(Generation { ids, prompt: job.prompt, prompt_cache }));
+    }
 }
 
 /// The thread that owns decoding for a [`LocalCritic`]: concurrent judges (`run --jobs N`) send
@@ -585,7 +654,7 @@ fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, ma
             let mut rng = Rng::new(job.sampling.seed);
             let token = model.pick(&first, &job.sampling, &mut rng);
             if model.is_stop(token) || job.sampling.max_new_tokens <= 1 {
-                let _ = job.reply.send(Ok(vec![token]));
+                let _ = job.reply.send(Ok(Generation { ids: vec![token], prompt: job.prompt, prompt_cache: cache }));
                 continue;
             }
             let joined = BatchCache::stack(&[&cache]).and_then(|one| match batch.as_mut() {
@@ -599,7 +668,7 @@ fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, ma
                 let _ = job.reply.send(Err(e.to_string()));
                 continue;
             }
-            rows.push(Row { job, rng, ids: vec![token] });
+            rows.push(Row { job, rng, ids: vec![token], prompt_cache: cache });
             next.push(token);
         }
         let Some(cache) = batch.as_mut() else { continue };
@@ -625,7 +694,7 @@ fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, ma
             let token = model.pick(logit, &row.job.sampling, &mut row.rng);
             row.ids.push(token);
             if model.is_stop(token) || row.ids.len() >= row.job.sampling.max_new_tokens {
-                let _ = row.job.reply.send(Ok(row.ids));
+                row.finish();
             } else {
                 keep.push(k);
                 next.push(token);
@@ -732,7 +801,7 @@ impl LocalCritic {
     }
 
     /// Generate through the batching worker.
-    async fn generate(&self, prompt: Prompt, sampling: Sampling) -> Result<Vec<u32>, ComponentError> {
+    async fn generate(&self, prompt: Prompt, sampling: Sampling) -> Result<Generation, ComponentError> {
         let (reply, answer) = tokio::sync::oneshot::channel();
         self.jobs.send(Job { prompt, sampling, reply }).map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?;
         answer.await.map_err(|_| ComponentError::fatal("the local critic's batching thread stopped"))?.map_err(ComponentError::fatal)
@@ -784,7 +853,7 @@ impl harness::OutcomeCritic for LocalOutcomeCritic {
         .map_err(|e| ComponentError::fatal(e.to_string()))?;
         drop(permit);
         let input_tokens = prompt.ids.len() as u64;
-        let ids = self.critic.generate(prompt, Sampling { seed: ctx.seed, ..self.critic.sampling.clone() }).await?;
+        let ids = self.critic.generate(prompt, Sampling { seed: ctx.seed, ..self.critic.sampling.clone() }).await?.ids;
         let output_tokens = ids.len() as u64;
         let text = self.critic.model.decode(&ids).map_err(|e| ComponentError::fatal(e.to_string()))?;
         let usage = Usage { calls: 1, cached_calls: 0, input_tokens, output_tokens, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
@@ -814,10 +883,9 @@ impl Critic for LocalCritic {
             .map_err(|e| ComponentError::fatal(e.to_string()))?;
         drop(permit);
         let input_tokens = prompt.ids.len() as u64;
-        let ids = self.generate(prompt, sampling).await?;
+        let Generation { ids, prompt, prompt_cache } = self.generate(prompt, sampling).await?;
         let permit = self.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
         let model = self.model.clone();
-        let (system, user_text) = (text_prompt.system, text_prompt.user_text);
         let output_tokens = ids.len() as u64;
         let force = self.force_verdict;
         let (text, p_yes) = tokio::task::spawn_blocking(move || -> Result<(String, Option<f64>), LocalError> {
@@ -826,13 +894,13 @@ impl Critic for LocalCritic {
             let p_yes = match (text.rfind(VERDICT_QUESTION), model.single_token(" Yes"), model.single_token(" No")) {
                 (Some(at), Some(y), Some(n)) => {
                     let prefix = &text[..at + VERDICT_QUESTION.len()];
-                    let scored = model.prompt(&system, &user_text, Some(&png), prefix)?;
-                    Some(model.p_yes_next(&scored, y, n)?)
+                    let scored = model.continued(&prompt, prefix)?;
+                    Some(model.p_yes_after(&prompt, &prompt_cache, &scored, y, n)?)
                 }
                 _ => None,
             };
             if force && !matches!(crate::verdict::parse(&text), harness::Verdict::Yes | harness::Verdict::No) {
-                if let Some((forced, p)) = model.forced_verdict(&system, &user_text, Some(&png), &text)? {
+                if let Some((forced, p)) = model.forced_verdict_after(&prompt, Some(&prompt_cache), &text)? {
                     return Ok((forced, Some(p)));
                 }
             }

@@ -13,6 +13,8 @@
 //! (`scripts/qwen25vl_fixture.py` records the Pillow it ran).
 
 use harness::geometry::{smart_resize, ResizeParams};
+pub use harness::resample::PassOrder;
+use harness::resample::{clip8, taps, Kernel, PRECISION_BITS};
 use harness::Size;
 
 use super::LocalError;
@@ -66,67 +68,9 @@ fn composite_on_white(src: u32, a: u32) -> u8 {
     (((tmp >> 8) + tmp) >> 8).min(255) as u8
 }
 
-fn bicubic(x: f64) -> f64 {
-    const A: f64 = -0.5;
-    let x = x.abs();
-    if x < 1.0 {
-        ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0
-    } else if x < 2.0 {
-        (((x - 5.0) * x + 8.0) * x - 4.0) * A
-    } else {
-        0.0
-    }
-}
-
-const PRECISION_BITS: u32 = 32 - 8 - 2;
-
-/// PIL's `precompute_coeffs` + `normalize_coeffs_8bpc`: per output index, the first input index
-/// and the fixed-point weights.
+/// PIL's taps for BICUBIC along one axis, as `(first input index, fixed-point weights)`.
 fn coeffs(in_size: usize, out_size: usize) -> Vec<(usize, Vec<i32>)> {
-    let scale = in_size as f64 / out_size as f64;
-    let filterscale = scale.max(1.0);
-    let support = 2.0 * filterscale;
-    let ss = 1.0 / filterscale;
-    (0..out_size)
-        .map(|xx| {
-            let center = (xx as f64 + 0.5) * scale;
-            let xmin = ((center - support + 0.5) as i64).max(0) as usize;
-            let xmax = ((center + support + 0.5) as i64).min(in_size as i64) as usize;
-            let mut k: Vec<f64> = (xmin..xmax).map(|x| bicubic((x as f64 - center + 0.5) * ss)).collect();
-            let ww: f64 = k.iter().sum();
-            if ww != 0.0 {
-                k.iter_mut().for_each(|v| *v /= ww);
-            }
-            let fixed = k
-                .iter()
-                .map(|&v| if v < 0.0 { (-0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 } else { (0.5 + v * f64::from(1u32 << PRECISION_BITS)) as i32 })
-                .collect();
-            (xmin, fixed)
-        })
-        .collect()
-}
-
-fn clip8(v: i64) -> u8 {
-    (v >> PRECISION_BITS).clamp(0, 255) as u8
-}
-
-/// Which Pillow release's pass order [`resize_bicubic`] reproduces.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum PassOrder {
-    /// Pillow 13 (`ImagingResampleInner`): the vertical pass first when the height shrinks by more
-    /// than twice as many pixels as the width does, else the horizontal pass first.
-    #[default]
-    Pillow13,
-    /// Pillow ≤ 12.3: always the horizontal pass first.
-    Pillow12,
-}
-
-impl PassOrder {
-    /// Whether to resample rows (the vertical pass) before columns for `w x h → out_w x out_h`.
-    pub fn vertical_first(self, w: usize, h: usize, out_w: usize, out_h: usize) -> bool {
-        let (dh, dw) = (h as i64 - out_h as i64, w as i64 - out_w as i64);
-        self == PassOrder::Pillow13 && dh > 0 && dh > 2 * dw
-    }
+    taps(in_size, out_size, Kernel::Bicubic).into_iter().map(|t| (t.start, t.weights)).collect()
 }
 
 /// One horizontal pass: `w x h` RGB to `out_w x h`.

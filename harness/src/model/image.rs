@@ -24,6 +24,7 @@ use super::{ImageData, ImagePolicy};
 use crate::cpu_stages::{measure, Stage};
 use crate::geometry::{smart_resize, Size};
 use crate::observation::{hex_sha256, Screenshot};
+use crate::resample::PassOrder;
 
 /// Why an image could not be prepared.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -77,16 +78,9 @@ pub fn resize_rgbx(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, Ima
     resize_pixels(px, size, target, fr::PixelType::U8x4)
 }
 
-/// [`resize_lanczos`] on one-channel (grey) pixels, as Pillow resizes an `L` image (perceptual
-/// hashes of screenshots).
-pub fn resize_gray(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, ImageError> {
-    resize_pixels(px, size, target, fr::PixelType::U8)
-}
-
 /// [`resize_lanczos`] on packed pixels of `kind` (RGB, or RGBX whose fourth byte is ignored).
 fn resize_pixels(px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> Result<Vec<u8>, ImageError> {
-    let (dh, dw) = (i64::from(size.height) - i64::from(target.height), i64::from(size.width) - i64::from(target.width));
-    let vertical_first = dh > 0 && dh > 2 * dw;
+    let vertical_first = PassOrder::Pillow13.vertical_first(size.width as usize, size.height as usize, target.width as usize, target.height as usize);
     let first = if vertical_first { Size::new(size.width, target.height) } else { Size::new(target.width, size.height) };
     let mut resizer = fr::Resizer::new();
     let once = resize_pass(&mut resizer, px, size, first, kind)?;
