@@ -329,7 +329,7 @@ impl LocalModel {
     pub fn continued(&self, prompt: &Prompt, more: &str) -> Result<Prompt, LocalError> {
         let rendered = format!("{}{more}", prompt.rendered);
         let merge = self.model.config.vision.spatial_merge_size;
-        let tokens: Vec<usize> = prompt.grids.iter().map(|g| g[0] * g[1] * g[2] / (merge * merge)).collect();
+        let tokens: Vec<usize> = prompt.grids.iter().map(|&grid| preprocess::image_tokens(grid, merge)).collect();
         let ids = self.expand_image_pads(self.encode(&rendered)?, &tokens)?;
         Ok(Prompt { ids, pixel_values: prompt.pixel_values.clone(), grids: prompt.grids.clone(), rendered })
     }
@@ -503,8 +503,7 @@ impl LocalModel {
     pub fn p_yes_next(&self, prompt: &Prompt, yes: u32, no: u32) -> Result<f64, LocalError> {
         let mut cache = Cache::default();
         let logits: Vec<f32> = self.model.prefill(&prompt.ids, prompt.pixel_values.as_ref(), &prompt.grids, &mut cache, false)?.squeeze(0)?.to_vec1()?;
-        let (ly, ln) = (log_softmax_at(&logits, yes as usize), log_softmax_at(&logits, no as usize));
-        Ok(1.0 / (1.0 + (ln - ly).exp()))
+        Ok(p_yes_of(&logits, yes, no))
     }
 
     /// [`LocalModel::p_yes_next`] after `scored`, sharing the work already done for `prompt`
@@ -518,8 +517,7 @@ impl LocalModel {
         }
         let mut cache = prompt_cache.clone();
         let logits: Vec<f32> = self.model.extend(&scored.ids[prompt.ids.len()..], &mut cache, false)?.squeeze(0)?.to_vec1()?;
-        let (ly, ln) = (log_softmax_at(&logits, yes as usize), log_softmax_at(&logits, no as usize));
-        Ok(1.0 / (1.0 + (ln - ly).exp()))
+        Ok(p_yes_of(&logits, yes, no))
     }
 
     /// Whether [`LocalModel::p_yes_after`] can start from `prompt_cache`: it caches all of
@@ -577,6 +575,12 @@ impl LocalModel {
             _ => None,
         }
     }
+}
+
+/// p(Yes) from next-token logits: the probabilities of `yes` and `no` renormalised.
+fn p_yes_of(logits: &[f32], yes: u32, no: u32) -> f64 {
+    let (ly, ln) = (log_softmax_at(logits, yes as usize), log_softmax_at(logits, no as usize));
+    1.0 / (1.0 + (ln - ly).exp())
 }
 
 /// Image bounds of a precritic-trained checkpoint or adapter (`{"min_pixels", "max_pixels"}`).
@@ -874,10 +878,9 @@ impl Critic for LocalCritic {
         let png = obs.screenshot.png().map_err(|e| ComponentError::fatal(format!("rendering the screenshot: {e}")))?.to_vec();
         let sampling = Sampling { seed: ctx.seed, ..self.sampling.clone() };
         let model = self.model.clone();
-        let (system, user_text) = (text_prompt.system.clone(), text_prompt.user_text.clone());
-        let png_for_prompt = png.clone();
+        let (system, user_text) = (text_prompt.system, text_prompt.user_text);
         let permit = self.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
-        let prompt = tokio::task::spawn_blocking(move || model.prompt(&system, &user_text, Some(&png_for_prompt), ""))
+        let prompt = tokio::task::spawn_blocking(move || model.prompt(&system, &user_text, Some(&png), ""))
             .await
             .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
             .map_err(|e| ComponentError::fatal(e.to_string()))?;

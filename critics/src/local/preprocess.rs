@@ -38,8 +38,14 @@ pub struct Processed {
 impl Processed {
     /// Image tokens after merging (`<|image_pad|>` copies).
     pub fn tokens(&self, merge: usize) -> usize {
-        self.grid_thw[0] * self.grid_thw[1] * self.grid_thw[2] / (merge * merge)
+        image_tokens(self.grid_thw, merge)
     }
+}
+
+/// `<|image_pad|>` tokens of an image whose patch grid is `(t, h, w)`, after `merge x merge`
+/// patches become one token.
+pub fn image_tokens(grid_thw: [usize; 3], merge: usize) -> usize {
+    grid_thw[0] * grid_thw[1] * grid_thw[2] / (merge * merge)
 }
 
 /// Decode `png` (any format the `image` crate reads) to 8-bit RGB, compositing alpha on white.

@@ -68,12 +68,9 @@ pub fn phash_of_luma(luma: &[u8], size: Size) -> Result<u64, ImageError> {
 /// Pillow's LANCZOS resize of a decoded luma image `width` pixels wide to 32x32.
 fn reduce_luma(luma: &[u8], width: usize) -> [u8; SIDE * SIDE] {
     let mut reduction = Reduction::new(width, luma.len() / width);
-    let mut runs = Vec::new();
+    let mut rows = RowRuns::default();
     for row in luma.chunks_exact(width) {
-        if !reduction.repeats(row) {
-            runs_of(row, &IDENTITY, &mut runs);
-        }
-        reduction.push_row(row, &runs);
+        reduction.push_row(rows.next(row, &IDENTITY));
     }
     reduction.finish()
 }
@@ -144,6 +141,30 @@ fn same_bytes_end(row: &[u8], from: usize, byte: u8) -> usize {
         x += 1;
     }
     x
+}
+
+/// Rows read one after another, each as its runs unless it repeats the row above.
+#[derive(Debug, Default)]
+struct RowRuns {
+    previous: Vec<u8>,
+    runs: Vec<Run>,
+    seen: usize,
+}
+
+impl RowRuns {
+    /// The runs of `raw` mapped through `lut` (the same table for every row of an image), or
+    /// `None` when `raw` repeats the row before it.
+    fn next(&mut self, raw: &[u8], lut: &[u8; 256]) -> Option<&[Run]> {
+        let repeats = self.seen > 0 && raw == self.previous.as_slice();
+        self.seen += 1;
+        if repeats {
+            return None;
+        }
+        self.previous.clear();
+        self.previous.extend_from_slice(raw);
+        runs_of(raw, lut, &mut self.runs);
+        Some(&self.runs)
+    }
 }
 
 /// Pillow's taps from one axis to [`SIDE`] samples, as a table of cumulative weights.
@@ -230,8 +251,6 @@ struct Reduction {
     /// Horizontal pass first: blocks of equal input rows (`start..end`), each reduced to 32
     /// samples.
     narrowed: Vec<(usize, usize, [u8; SIDE])>,
-    /// The previous row's raw bytes, to spot repeats.
-    previous: Vec<u8>,
     /// Vertical pass first: per output row, difference arrays over x (`32 x (width + 1)`).
     diffs: Vec<i32>,
     /// Vertical pass first: the row where the block of repeated rows now pending began, and its
@@ -250,37 +269,30 @@ impl Reduction {
             vertical_first,
             y: 0,
             narrowed: Vec::new(),
-            previous: Vec::with_capacity(width),
             diffs: if vertical_first { vec![0; SIDE * (width + 1)] } else { Vec::new() },
             pending_from: None,
             pending: Vec::new(),
         }
     }
 
-    /// Whether `raw` repeats the row before it (whose runs then need not be found).
-    fn repeats(&self, raw: &[u8]) -> bool {
-        self.y > 0 && raw == self.previous.as_slice()
-    }
-
-    /// The next row: its raw bytes (only compared with the row above) and, unless it
-    /// [`repeats`](Self::repeats) the row above, its mapped runs.
-    fn push_row(&mut self, raw: &[u8], runs: &[Run]) {
-        let repeats = self.repeats(raw);
-        if self.vertical_first {
-            if !repeats {
+    /// The next row: its runs, or `None` when it repeats the row above ([`RowRuns::next`]).
+    fn push_row(&mut self, runs: Option<&[Run]>) {
+        match (runs, self.vertical_first) {
+            (Some(runs), true) => {
                 self.flush_pending();
                 self.pending_from = Some(self.y);
                 self.pending.clear();
                 self.pending.extend_from_slice(runs);
             }
-        } else if let (true, Some(block)) = (repeats, self.narrowed.last_mut()) {
-            block.1 = self.y + 1;
-        } else {
-            self.narrowed.push((self.y, self.y + 1, self.columns.reduce_runs(runs)));
-        }
-        if !repeats {
-            self.previous.clear();
-            self.previous.extend_from_slice(raw);
+            (Some(runs), false) => self.narrowed.push((self.y, self.y + 1, self.columns.reduce_runs(runs))),
+            // A repeat lengthens the block above: the narrowed one, or the pending one (whose end
+            // is `self.y` when it is flushed).
+            (None, false) => {
+                if let Some(block) = self.narrowed.last_mut() {
+                    block.1 = self.y + 1;
+                }
+            }
+            (None, true) => {}
         }
         self.y += 1;
     }
@@ -382,7 +394,7 @@ fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageErr
     let mut grey = vec![0u8; if samples > 1 { w } else { 0 }];
     let mut luma = if want.luma { Vec::with_capacity(w * h) } else { Vec::new() };
     let mut reduction = want.hash.then(|| Reduction::new(w, h));
-    let mut runs = Vec::new();
+    let mut runs = RowRuns::default();
     let mut rows = 0;
     while reader.read_row(&mut raw).map_err(|e| ImageError(e.to_string()))?.is_some() {
         let row: &[u8] = match color {
@@ -397,21 +409,15 @@ fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageErr
             }
         };
         let table = if color == png::ColorType::Indexed { &lut } else { &IDENTITY };
-        let repeats = reduction.as_ref().is_some_and(|r| r.repeats(row));
-        if !repeats || reduction.is_none() {
-            runs_of(row, table, &mut runs);
-        }
+        let row_runs = runs.next(row, table);
         if want.luma {
-            if repeats {
-                luma.extend_from_within(luma.len() - w..);
-            } else {
-                for run in &runs {
-                    luma.resize(luma.len() + (run.end - run.start), run.value);
-                }
+            match row_runs {
+                None => luma.extend_from_within(luma.len() - w..),
+                Some(row_runs) => row_runs.iter().for_each(|run| luma.resize(luma.len() + (run.end - run.start), run.value)),
             }
         }
         if let Some(r) = reduction.as_mut() {
-            r.push_row(row, &runs);
+            r.push_row(row_runs);
         }
         rows += 1;
     }
