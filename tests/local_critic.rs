@@ -108,6 +108,19 @@ fn local_critic_runs_in_run_replay_and_bench() {
     let v: Value = serde_json::from_str(&ran.stdout).unwrap();
     assert_eq!(v["runs"][0]["judged"], 3, "{v}");
 
+    // Quantized decoders: q8_0 at load, and llama.cpp's GGUF of the same model (gguf-py's golden).
+    let gguf = Path::new(env!("CARGO_MANIFEST_DIR")).join("critics/tests/golden/qwen25vl_tiny_q8_0.gguf");
+    for (n, extra) in ["quant=q8_0".to_string(), "quant=q4k".to_string(), format!("gguf={}", gguf.display())].iter().enumerate() {
+        let quantized = spec().replace("max_pixels=50176)", &format!("max_pixels=50176, {extra})"));
+        let out = format!("q{n}");
+        let ran = sb.run(&["bench", "run", "--data", "data", "--critics", &quantized, "--out", &out, "--json", "-q"]).expect_code(0);
+        let v: Value = serde_json::from_str(&ran.stdout).unwrap();
+        assert_eq!(v["runs"][0]["judged"], 3, "{extra}: {v}");
+    }
+    let bad = sb.run(&["bench", "run", "--data", "data", "--critics", &spec().replace("max_pixels=50176)", "max_pixels=50176, quant=q3)"), "--out", "qbad"]);
+    assert_ne!(bad.code, 0);
+    assert!(bad.stderr.contains("`quant`: \"q3\" is not a quantization (q8_0 or q4k)"), "{}", bad.stderr);
+
     // A bad checkpoint path fails before any work, naming the file.
     let bad = sb.run(&["run", "--critics", "local:/nonexistent/ckpt", "--run-dir", "bad"]);
     assert_ne!(bad.code, 0);

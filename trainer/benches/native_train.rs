@@ -8,7 +8,11 @@
 //! - batched generation: tokens/s at batch 1, 4 and 16 (one prompt, its samples decoded together);
 //! - with `PRECRITIC_BENCH_REALISTIC=1`: a random Qwen2.5-VL with a 0.5B-class decoder and an
 //!   8-block, 1280-wide vision tower (built by `scripts/bench_native.py build-realistic` at bench
-//!   time, never committed; ~2.6 GB of f32 weights): prefill, decode and the SFT step against HF.
+//!   time, never committed; ~2.6 GB of f32 weights): prefill, decode and the SFT step against HF;
+//! - quantized weights (`quant=q8_0`, `quant=q4k`): prefill and decode of the tiny model (and of
+//!   the realistic one with `PRECRITIC_BENCH_REALISTIC=1`) against HF f32 and precritic f32.
+//!
+//! `PRECRITIC_BENCH_INFER_ONLY=1` skips the training and batched-generation rows.
 //!
 //! `PRECRITIC_HF_PYTHON=/tmp/hf/bin/python cargo bench -p precritic-trainer --bench native_train`
 
@@ -21,6 +25,7 @@ use std::time::Instant;
 use candle_core::{DType, Device, Tensor};
 use critics::local::lora::{Init, LoraConfig};
 use critics::local::model::{Cache, Mode, SeqInput};
+use critics::local::quant::Quant;
 use critics::local::{BatchOptions, LocalModel, Sampling};
 use trainer::native::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use trainer::native::{accumulate, target_logprobs};
@@ -118,10 +123,39 @@ fn ratio(name: &str, ours: f64, theirs: Option<f64>) {
     }
 }
 
+/// Prefill and decode at f32, q8_0 and q4k on one checkpoint, against HF f32 on the same inputs.
+fn inference_rows(dir: &Path, i: &Inputs, inputs_path: &Path, new: usize) {
+    let h = hf(&["infer", dir.to_str().unwrap(), inputs_path.to_str().unwrap(), &new.to_string()]);
+    let (hp, hd) = (h.as_ref().map(|v| v["hf_prefill_tokens_per_s"].as_f64().unwrap()), h.as_ref().map(|v| v["hf_decode_tokens_per_s"].as_f64().unwrap()));
+    let m = LocalModel::load(dir, DType::F32, &Device::Cpu).unwrap();
+    let (prefill, decode) = infer_tokens_per_s(&m, i, new);
+    drop(m);
+    ratio(&format!("prefill f32, {} tokens", i.ids.len()), prefill, hp);
+    ratio("decode f32", decode, hd);
+    for quant in [Quant::Q8_0, Quant::Q4K] {
+        let mut m = LocalModel::load(dir, DType::F32, &Device::Cpu).unwrap();
+        let summary = m.model.quantize(quant).unwrap();
+        let (p, d) = infer_tokens_per_s(&m, i, new);
+        ratio(&format!("prefill {quant}"), p, hp);
+        ratio(&format!("decode {quant}"), d, hd);
+        println!("    {quant}: {summary}; vs precritic f32: prefill {:.2}x, decode {:.2}x", p / prefill, d / decode);
+    }
+}
+
 fn main() {
     let tiny = repo().join("critics/tests/data/qwen25vl_tiny");
     let tmp = tempfile::tempdir().unwrap();
     let m = LocalModel::load(&tiny, DType::F32, &Device::Cpu).unwrap();
+    let infer_only = std::env::var("PRECRITIC_BENCH_INFER_ONLY").is_ok();
+    println!("tiny Qwen2.5-VL (2 layers, hidden 64), f32 and quantized, CPU, one prompt, greedy decoding");
+    let i = inputs(&m, 512);
+    let path = tmp.path().join("inputs-tiny-512.safetensors");
+    write_inputs(&i, &path);
+    inference_rows(&tiny, &i, &path, 64);
+    if infer_only {
+        return realistic(tmp.path(), true);
+    }
+    println!();
     println!("tiny Qwen2.5-VL (2 layers, hidden 64), f32, CPU, batch 1, LoRA r 8 on all 7 projections");
     for len in [1024, 3584] {
         let i = inputs(&m, len);
@@ -146,19 +180,23 @@ fn main() {
         println!("  batch {rows:>2}: {tps:>8.1} tokens/s ({:.2}x batch 1)", tps / b);
     }
 
+    realistic(tmp.path(), false);
+}
+
+fn realistic(tmp: &Path, infer_only: bool) {
     if std::env::var("PRECRITIC_BENCH_REALISTIC").is_ok() {
-        let dir = tmp.path().join("realistic");
+        let dir = tmp.join("realistic");
         let built = hf(&["build-realistic", dir.to_str().unwrap()]).expect("PRECRITIC_BENCH_REALISTIC needs PRECRITIC_HF_PYTHON to build the checkpoint");
         println!("\nrealistic shape: {} parameters (decoder hidden 896 x 24 layers, 14/2 heads; vision 8 x 1280), f32, CPU", built["parameters"]);
         let m = LocalModel::load(&dir, DType::F32, &Device::Cpu).unwrap();
         let i = inputs(&m, 512);
-        let path = tmp.path().join("inputs-realistic.safetensors");
-        write_inputs(&i, &path);
-        let (prefill, decode) = infer_tokens_per_s(&m, &i, 16);
-        let h = hf(&["infer", dir.to_str().unwrap(), path.to_str().unwrap(), "16"]);
-        ratio(&format!("prefill, {} tokens", i.ids.len()), prefill, h.as_ref().map(|v| v["hf_prefill_tokens_per_s"].as_f64().unwrap()));
-        ratio("decode", decode, h.as_ref().map(|v| v["hf_decode_tokens_per_s"].as_f64().unwrap()));
         drop(m);
+        let path = tmp.join("inputs-realistic.safetensors");
+        write_inputs(&i, &path);
+        inference_rows(&dir, &i, &path, 16);
+        if infer_only {
+            return;
+        }
         let ours = sft_tokens_per_s(&dir, &i, 1);
         let theirs = hf(&["sft", dir.to_str().unwrap(), path.to_str().unwrap(), "1"]).map(|v| v["hf_sft_tokens_per_s"].as_f64().unwrap());
         ratio(&format!("SFT step, {} tokens", i.ids.len()), ours, theirs);

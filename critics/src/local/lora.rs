@@ -366,10 +366,10 @@ impl QwenVl {
     pub fn merge_lora(&mut self) -> Result<()> {
         for (_, linear) in self.projections_mut() {
             if let Some(lora) = linear.lora.take() {
-                let dtype = linear.weight_t().dtype();
+                let dtype = linear.weight_t()?.dtype();
                 let delta_t = (lora.a.t()?.matmul(&lora.b.t()?)? * lora.scale)?;
                 // Detached: the merged weight is a constant, not a function of the adapter's `Var`s.
-                linear.set_weight_t((linear.weight_t().to_dtype(DType::F32)? + delta_t)?.to_dtype(dtype)?.detach());
+                linear.set_weight_t((linear.weight_t()?.to_dtype(DType::F32)? + delta_t)?.to_dtype(dtype)?.detach());
             }
         }
         Ok(())

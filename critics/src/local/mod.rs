@@ -15,6 +15,7 @@ pub mod device;
 pub mod lora;
 pub mod model;
 pub mod preprocess;
+pub mod quant;
 pub mod qwen3;
 
 use std::path::{Path, PathBuf};
@@ -173,6 +174,13 @@ impl LocalModel {
     /// Load a checkpoint directory (`config.json`, `model*.safetensors`, `tokenizer.json`).
     pub fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Self, LocalError> {
         let model = QwenVl::load(dir, dtype, device)?;
+        Self::with_model(model, dir)
+    }
+
+    /// Load the vision tower, tokenizer and settings from `dir` and the decoder from a GGUF file
+    /// (see [`QwenVl::load_gguf`]).
+    pub fn load_gguf(dir: &Path, gguf: &Path, dtype: DType, device: &Device) -> Result<Self, LocalError> {
+        let model = QwenVl::load_gguf(dir, gguf, dtype, device)?;
         Self::with_model(model, dir)
     }
 
@@ -741,8 +749,21 @@ impl std::fmt::Debug for LocalCritic {
 }
 
 /// Parameters `local:PATH` takes.
-pub const PARAMS: &[&str] =
-    &["dtype", "device", "max_new_tokens", "temperature", "top_p", "min_pixels", "max_pixels", "pillow", "adapter", "max_batch", "force_verdict"];
+pub const PARAMS: &[&str] = &[
+    "dtype",
+    "device",
+    "max_new_tokens",
+    "temperature",
+    "top_p",
+    "min_pixels",
+    "max_pixels",
+    "pillow",
+    "adapter",
+    "max_batch",
+    "force_verdict",
+    "quant",
+    "gguf",
+];
 
 fn spec_err(spec: &Spec, message: impl Into<String>) -> SpecError {
     SpecError { input: spec.to_string(), message: message.into() }
@@ -777,11 +798,24 @@ impl LocalCritic {
             Some("true") => true,
             Some(other) => return Err(spec_err(spec, format!("`force_verdict`: {other:?} is not true or false"))),
         };
-        let loaded = match spec.param("adapter") {
-            Some(adapter) => LocalModel::load_adapted(Path::new(dir), Path::new(adapter), dtype, &device),
-            None => LocalModel::load_any(Path::new(dir), dtype, &device),
+        let quant = spec.param("quant").map(str::parse::<quant::Quant>).transpose().map_err(|e| spec_err(spec, format!("`quant`: {e}")))?;
+        let loaded = match (spec.param("gguf"), spec.param("adapter")) {
+            (Some(_), _) if quant.is_some() => return Err(spec_err(spec, "`quant` and `gguf` both given: a GGUF file's weights are quantized already")),
+            // Nothing merges into quantized weights: the adapter runs beside them.
+            (Some(gguf), adapter) => LocalModel::load_gguf(Path::new(dir), Path::new(gguf), dtype, &device).and_then(|mut m| {
+                if let Some(adapter) = adapter {
+                    m.model.attach_adapter_files(&lora::AdapterFiles::read(Path::new(adapter))?)?;
+                }
+                Ok(m)
+            }),
+            (None, Some(adapter)) => LocalModel::load_adapted(Path::new(dir), Path::new(adapter), dtype, &device),
+            (None, None) => LocalModel::load_any(Path::new(dir), dtype, &device),
         };
         let mut model = loaded.map_err(|e| spec_err(spec, e.to_string()))?;
+        if let Some(quant) = quant {
+            let summary = model.model.quantize(quant).map_err(|e| spec_err(spec, e.to_string()))?;
+            tracing::info!(critic = %spec, "decoder quantized to {quant}: {summary}");
+        }
         if min_pixels > 0.0 {
             model.min_pixels = min_pixels as u64;
         }

@@ -8,9 +8,11 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use candle_core::quantized::GgmlDType;
 use candle_core::{DType, Device, Tensor, D};
 
 use super::config::QwenVlConfig;
+use super::quant::{Embedding, GgufDecoder, QLinear, Quant, QuantSummary};
 use super::LocalError;
 
 type Result<T> = std::result::Result<T, LocalError>;
@@ -20,10 +22,12 @@ struct Weights {
     map: HashMap<String, Tensor>,
     dtype: DType,
     source: String,
+    /// The decoder's tensors when they come from a GGUF file instead.
+    gguf: Option<GgufDecoder>,
 }
 
 impl Weights {
-    fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Self> {
+    fn load(dir: &Path, dtype: DType, device: &Device, gguf: Option<GgufDecoder>) -> Result<Self> {
         let mut files: Vec<_> = std::fs::read_dir(dir)
             .map_err(|e| LocalError::Io(format!("{}: {e}", dir.display())))?
             .flatten()
@@ -46,23 +50,40 @@ impl Weights {
                 } else {
                     name
                 };
-                map.insert(name, t);
+                // With a GGUF decoder only the vision tower comes from the checkpoint.
+                if gguf.is_none() || name.starts_with("visual.") {
+                    map.insert(name, t);
+                }
             }
         }
-        Ok(Weights { map, dtype, source: dir.display().to_string() })
+        Ok(Weights { map, dtype, source: dir.display().to_string(), gguf })
     }
 
     fn get(&self, name: &str) -> Result<Tensor> {
+        if let Some(g) = self.gguf.as_ref().filter(|_| !name.starts_with("visual.")) {
+            let q = g
+                .tensors
+                .get(name)
+                .ok_or_else(|| LocalError::MissingTensor { dir: g.source.clone(), name: super::quant::gguf_name(name).unwrap_or_else(|| name.to_string()) })?;
+            return Ok(q.dequantize(&q.device())?.to_dtype(self.dtype)?);
+        }
         let t = self.map.get(name).ok_or_else(|| LocalError::MissingTensor { dir: self.source.clone(), name: name.to_string() })?;
         Ok(t.to_dtype(self.dtype)?)
     }
 
+    /// A GGUF decoder tensor kept in its block format; `None` for dense ones (f32, f16).
+    fn quantized(&self, name: &str) -> Option<&candle_core::quantized::QTensor> {
+        let q = self.gguf.as_ref()?.tensors.get(name)?;
+        (!matches!(q.dtype(), GgmlDType::F32 | GgmlDType::F16 | GgmlDType::BF16)).then_some(q)
+    }
+
     fn linear(&self, prefix: &str, bias: bool) -> Result<Linear> {
-        Ok(Linear {
-            w: self.get(&format!("{prefix}.weight"))?.t()?.contiguous()?,
-            b: if bias { Some(self.get(&format!("{prefix}.bias"))?) } else { None },
-            lora: None,
-        })
+        let name = format!("{prefix}.weight");
+        let w = match self.quantized(&name) {
+            Some(q) => Weight::Quantized(QLinear::from_qtensor(copy_qtensor(q)?)?),
+            None => Weight::Dense(self.get(&name)?.t()?.contiguous()?),
+        };
+        Ok(Linear { w, b: if bias { Some(self.get(&format!("{prefix}.bias"))?) } else { None }, lora: None })
     }
 
     fn norm(&self, name: &str, eps: f64) -> Result<RmsNorm> {
@@ -70,12 +91,25 @@ impl Weights {
     }
 }
 
+/// A quantized tensor's own copy (a GGUF file's tensors are read once, then owned by the layers).
+fn copy_qtensor(q: &candle_core::quantized::QTensor) -> Result<candle_core::quantized::QTensor> {
+    let storage = candle_core::quantized::QStorage::from_data(q.data()?, &q.device(), q.dtype())?;
+    Ok(candle_core::quantized::QTensor::new(storage, q.shape().clone())?)
+}
+
 /// `x W^T + b`, with `W^T` stored, plus a LoRA adapter's `(α/r)·B A x` when one is attached.
 #[derive(Debug, Clone)]
 pub(crate) struct Linear {
-    w: Tensor,
+    w: Weight,
     b: Option<Tensor>,
     pub(crate) lora: Option<Lora>,
+}
+
+/// A projection's weight: `W^T` `[in, out]` dense, or `W` in a block format.
+#[derive(Debug, Clone)]
+enum Weight {
+    Dense(Tensor),
+    Quantized(QLinear),
 }
 
 /// A LoRA adapter on a [`Linear`]: `A` `[r, in]` and `B` `[out, r]` as PEFT stores them (f32,
@@ -93,17 +127,32 @@ pub(crate) struct Lora {
 impl Linear {
     /// Input and output widths.
     pub(crate) fn shape(&self) -> Result<(usize, usize)> {
-        Ok(self.w.dims2()?)
+        match &self.w {
+            Weight::Dense(w) => Ok(w.dims2()?),
+            Weight::Quantized(q) => Ok(q.shape()),
+        }
     }
 
-    /// `W^T` `[in, out]` as loaded.
-    pub(crate) fn weight_t(&self) -> &Tensor {
-        &self.w
+    /// `W^T` `[in, out]` as loaded; an error for a quantized weight (nothing merges into one).
+    pub(crate) fn weight_t(&self) -> Result<&Tensor> {
+        match &self.w {
+            Weight::Dense(w) => Ok(w),
+            Weight::Quantized(_) => Err(LocalError::Config("an adapter cannot be merged into quantized weights: merge it first, then quantize".into())),
+        }
     }
 
     /// Replace `W^T` (a merge).
     pub(crate) fn set_weight_t(&mut self, w: Tensor) {
-        self.w = w;
+        self.w = Weight::Dense(w);
+    }
+
+    /// Quantize a dense weight in place; `None` when its width takes no block format.
+    fn quantize(&mut self, quant: Quant) -> Result<Option<(GgmlDType, usize)>> {
+        let Weight::Dense(w) = &self.w else { return Ok(None) };
+        let (inp, out) = w.dims2()?;
+        let Some(dtype) = quant.for_width(inp) else { return Ok(None) };
+        self.w = Weight::Quantized(QLinear::quantize(&w.t()?, dtype)?);
+        Ok(Some((dtype, inp * out)))
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -114,7 +163,13 @@ impl Linear {
         let dims = x.dims().to_vec();
         let (rows, width) = (dims[..dims.len() - 1].iter().product::<usize>(), dims[dims.len() - 1]);
         let flat = x.reshape((rows, width))?;
-        let mut y = flat.matmul(&self.w)?;
+        let mut y = match &self.w {
+            Weight::Dense(w) => flat.matmul(w)?,
+            Weight::Quantized(_) if mode.train => {
+                return Err(LocalError::Config("quantized weights are for inference: train on the checkpoint's own weights".into()))
+            }
+            Weight::Quantized(q) => q.forward(&flat)?.to_dtype(flat.dtype())?,
+        };
         if let Some(b) = &self.b {
             y = y.broadcast_add(b)?;
         }
@@ -648,10 +703,10 @@ fn attention_gqa(q: &Tensor, k: &Tensor, v: &Tensor, scale: f64, mask: Option<&T
 
 /// The decoder.
 struct Text {
-    embed: Tensor,
+    embed: Embedding,
     layers: Vec<DecoderLayer>,
     norm: RmsNorm,
-    lm_head: Tensor,
+    lm_head: Linear,
     heads: usize,
     kv_heads: usize,
     head_dim: usize,
@@ -678,8 +733,14 @@ impl Text {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let embed = w.get("model.embed_tokens.weight")?;
-        let lm_head = if c.tie_word_embeddings { embed.clone() } else { w.get("lm_head.weight")? }.t()?.contiguous()?;
+        let embed_name = "model.embed_tokens.weight";
+        let embed = match w.quantized(embed_name) {
+            Some(q) => Embedding::Quantized { table: std::sync::Arc::new(copy_qtensor(q)?), dtype: w.dtype },
+            None => Embedding::Dense(w.get(embed_name)?),
+        };
+        // A tied head is the embedding's matrix; a GGUF file of a tied model has no `output`.
+        let tied = c.tie_word_embeddings || w.gguf.as_ref().is_some_and(|g| !g.tensors.contains_key("lm_head.weight"));
+        let lm_head = w.linear(if tied { "model.embed_tokens" } else { "lm_head" }, false)?;
         Ok(Text {
             embed,
             layers,
@@ -769,7 +830,7 @@ impl Text {
 
     /// Logits `[rows, vocab]` in f32 of hidden states `[rows, hidden]`.
     fn logits(&self, hidden: &Tensor) -> Result<Tensor> {
-        Ok(hidden.matmul(&self.lm_head)?.to_dtype(DType::F32)?)
+        Ok(self.lm_head.forward(hidden)?.to_dtype(DType::F32)?)
     }
 
     /// One sequence's tokens `embeds` `[L, hidden]` after its cache.
@@ -793,8 +854,8 @@ impl Text {
         if ids.len() != rows {
             return Err(LocalError::Input(format!("{} tokens for a batch of {rows}", ids.len())));
         }
-        let device = self.embed.device().clone();
-        let embeds = self.embed.index_select(&Tensor::from_vec(ids.to_vec(), rows, &device)?, 0)?.unsqueeze(1)?;
+        let device = self.norm.w.device().clone();
+        let embeds = self.embed.lookup(&Tensor::from_vec(ids.to_vec(), rows, &device)?)?.unsqueeze(1)?;
         let positions: Vec<Vec<Vec<i64>>> = cache.next_position.iter().map(|&p| vec![vec![p]; 3]).collect();
         let refs: Vec<&[Vec<i64>]> = positions.iter().map(|p| p.as_slice()).collect();
         let (cos, sin) = self.mrope(&refs, &device)?;
@@ -843,8 +904,41 @@ impl QwenVl {
         let cfg_path = dir.join("config.json");
         let json = std::fs::read_to_string(&cfg_path).map_err(|e| LocalError::Io(format!("{}: {e}", cfg_path.display())))?;
         let config = QwenVlConfig::parse(&json, &cfg_path.display().to_string())?;
-        let w = Weights::load(dir, dtype, device)?;
+        let w = Weights::load(dir, dtype, device, None)?;
         Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone(), dir: dir.to_path_buf() })
+    }
+
+    /// Load the vision tower from `dir` and the decoder from the GGUF file `gguf` (a Qwen2.5-VL
+    /// text model as llama.cpp writes it), its quantized weights kept in their block formats.
+    pub fn load_gguf(dir: &Path, gguf: &Path, dtype: DType, device: &Device) -> Result<Self> {
+        let cfg_path = dir.join("config.json");
+        let json = std::fs::read_to_string(&cfg_path).map_err(|e| LocalError::Io(format!("{}: {e}", cfg_path.display())))?;
+        let config = QwenVlConfig::parse(&json, &cfg_path.display().to_string())?;
+        let decoder = GgufDecoder::read(gguf, &config, device)?;
+        let w = Weights::load(dir, dtype, device, Some(decoder))?;
+        Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone(), dir: dir.to_path_buf() })
+    }
+
+    /// Quantize the decoder's projections, its token embedding and its LM head in place, as
+    /// llama.cpp quantizes a text model (norms, biases and the vision tower stay as they are).
+    pub fn quantize(&mut self, quant: Quant) -> Result<QuantSummary> {
+        let mut summary = QuantSummary::default();
+        let mut linears: Vec<&mut Linear> = self.text.layers.iter_mut().flat_map(|l| l.projections_mut().map(|(_, lin)| lin)).collect();
+        linears.push(&mut self.text.lm_head);
+        for lin in linears {
+            if let Some((dtype, n)) = lin.quantize(quant)? {
+                summary.add(dtype, n);
+            }
+        }
+        if let Embedding::Dense(table) = &self.text.embed {
+            let (_, hidden) = table.dims2()?;
+            if let Some(dtype) = quant.for_width(hidden) {
+                let q = candle_core::quantized::QTensor::quantize(&table.to_dtype(DType::F32)?.contiguous()?, dtype)?;
+                summary.add(dtype, table.elem_count());
+                self.text.embed = Embedding::Quantized { table: std::sync::Arc::new(q), dtype: table.dtype() };
+            }
+        }
+        Ok(summary)
     }
 
     /// The device it runs on.
@@ -862,6 +956,11 @@ impl QwenVl {
         self.text.embed.dtype()
     }
 
+    /// Whether any decoder weight is in a block format.
+    pub fn is_quantized(&self) -> bool {
+        matches!(self.text.embed, Embedding::Quantized { .. }) || self.text.layers.iter().any(|l| matches!(l.q.w, Weight::Quantized(_)))
+    }
+
     /// Image embeddings `[tokens, hidden]` for `pixel_values` `[patches, patch_dim]`.
     pub fn encode_images(&self, pixel_values: &Tensor, grids: &[[usize; 3]]) -> Result<Tensor> {
         self.vision.forward(pixel_values, grids)
@@ -871,7 +970,7 @@ impl QwenVl {
     /// vision tower is frozen, so its output carries no graph.
     fn embed(&self, ids: &[u32], pixel_values: Option<&Tensor>, grids: &[[usize; 3]]) -> Result<Tensor> {
         let id_t = Tensor::from_vec(ids.to_vec(), ids.len(), &self.device)?;
-        let embeds = self.text.embed.index_select(&id_t, 0)?;
+        let embeds = self.text.embed.lookup(&id_t)?;
         let Some(pv) = pixel_values else { return Ok(embeds) };
         let img = self.encode_images(pv, grids)?.to_dtype(embeds.dtype())?.detach();
         let slots: Vec<usize> = ids.iter().enumerate().filter(|(_, &t)| t == self.config.image_token_id).map(|(i, _)| i).collect();
@@ -923,7 +1022,7 @@ impl QwenVl {
     /// [`QwenVl::extend`] in a given [`Mode`].
     pub fn extend_with(&self, ids: &[u32], cache: &mut Cache, all_logits: bool, mode: Mode) -> Result<Tensor> {
         let id_t = Tensor::from_vec(ids.to_vec(), ids.len(), &self.device)?;
-        let embeds = self.text.embed.index_select(&id_t, 0)?;
+        let embeds = self.text.embed.lookup(&id_t)?;
         let start = cache.len as i64 + cache.rope_delta;
         let p: Vec<i64> = (0..ids.len() as i64).map(|i| start + i).collect();
         self.text.forward(&embeds, &[p.clone(), p.clone(), p], cache, all_logits, mode)
