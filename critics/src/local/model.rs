@@ -7,8 +7,9 @@
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::Arc;
 
-use candle_core::quantized::GgmlDType;
+use candle_core::quantized::{GgmlDType, QTensor};
 use candle_core::{DType, Device, Tensor, D};
 
 use super::config::QwenVlConfig;
@@ -72,15 +73,15 @@ impl Weights {
     }
 
     /// A GGUF decoder tensor kept in its block format; `None` for dense ones (f32, f16).
-    fn quantized(&self, name: &str) -> Option<&candle_core::quantized::QTensor> {
+    fn quantized(&self, name: &str) -> Option<Arc<QTensor>> {
         let q = self.gguf.as_ref()?.tensors.get(name)?;
-        (!matches!(q.dtype(), GgmlDType::F32 | GgmlDType::F16 | GgmlDType::BF16)).then_some(q)
+        (!matches!(q.dtype(), GgmlDType::F32 | GgmlDType::F16 | GgmlDType::BF16)).then(|| q.clone())
     }
 
     fn linear(&self, prefix: &str, bias: bool) -> Result<Linear> {
         let name = format!("{prefix}.weight");
         let w = match self.quantized(&name) {
-            Some(q) => Weight::Quantized(QLinear::from_qtensor(copy_qtensor(q)?)?),
+            Some(q) => Weight::Quantized(QLinear::from_qtensor(q)?),
             None => Weight::Dense(self.get(&name)?.t()?.contiguous()?),
         };
         Ok(Linear { w, b: if bias { Some(self.get(&format!("{prefix}.bias"))?) } else { None }, lora: None })
@@ -89,12 +90,6 @@ impl Weights {
     fn norm(&self, name: &str, eps: f64) -> Result<RmsNorm> {
         Ok(RmsNorm { w: self.get(name)?, eps })
     }
-}
-
-/// A quantized tensor's own copy (a GGUF file's tensors are read once, then owned by the layers).
-fn copy_qtensor(q: &candle_core::quantized::QTensor) -> Result<candle_core::quantized::QTensor> {
-    let storage = candle_core::quantized::QStorage::from_data(q.data()?, &q.device(), q.dtype())?;
-    Ok(candle_core::quantized::QTensor::new(storage, q.shape().clone())?)
 }
 
 /// `x W^T + b`, with `W^T` stored, plus a LoRA adapter's `(α/r)·B A x` when one is attached.
@@ -735,7 +730,7 @@ impl Text {
             .collect::<Result<Vec<_>>>()?;
         let embed_name = "model.embed_tokens.weight";
         let embed = match w.quantized(embed_name) {
-            Some(q) => Embedding::Quantized { table: std::sync::Arc::new(copy_qtensor(q)?), dtype: w.dtype },
+            Some(table) => Embedding::Quantized { table, dtype: w.dtype },
             None => Embedding::Dense(w.get(embed_name)?),
         };
         // A tied head is the embedding's matrix; a GGUF file of a tied model has no `output`.
@@ -882,6 +877,13 @@ pub struct SeqInput<'a> {
     pub grids: &'a [[usize; 3]],
 }
 
+/// `dir/config.json`.
+fn read_config(dir: &Path) -> Result<QwenVlConfig> {
+    let path = dir.join("config.json");
+    let json = std::fs::read_to_string(&path).map_err(|e| LocalError::Io(format!("{}: {e}", path.display())))?;
+    QwenVlConfig::parse(&json, &path.display().to_string())
+}
+
 /// A loaded Qwen2.5-VL.
 pub struct QwenVl {
     /// Its configuration.
@@ -901,9 +903,7 @@ impl std::fmt::Debug for QwenVl {
 impl QwenVl {
     /// Load `config.json` and `model*.safetensors` from `dir`.
     pub fn load(dir: &Path, dtype: DType, device: &Device) -> Result<Self> {
-        let cfg_path = dir.join("config.json");
-        let json = std::fs::read_to_string(&cfg_path).map_err(|e| LocalError::Io(format!("{}: {e}", cfg_path.display())))?;
-        let config = QwenVlConfig::parse(&json, &cfg_path.display().to_string())?;
+        let config = read_config(dir)?;
         let w = Weights::load(dir, dtype, device, None)?;
         Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone(), dir: dir.to_path_buf() })
     }
@@ -911,9 +911,7 @@ impl QwenVl {
     /// Load the vision tower from `dir` and the decoder from the GGUF file `gguf` (a Qwen2.5-VL
     /// text model as llama.cpp writes it), its quantized weights kept in their block formats.
     pub fn load_gguf(dir: &Path, gguf: &Path, dtype: DType, device: &Device) -> Result<Self> {
-        let cfg_path = dir.join("config.json");
-        let json = std::fs::read_to_string(&cfg_path).map_err(|e| LocalError::Io(format!("{}: {e}", cfg_path.display())))?;
-        let config = QwenVlConfig::parse(&json, &cfg_path.display().to_string())?;
+        let config = read_config(dir)?;
         let decoder = GgufDecoder::read(gguf, &config, device)?;
         let w = Weights::load(dir, dtype, device, Some(decoder))?;
         Ok(QwenVl { vision: Vision::load(&w, &config)?, text: Text::load(&w, &config)?, config, device: device.clone(), dir: dir.to_path_buf() })
@@ -933,9 +931,9 @@ impl QwenVl {
         if let Embedding::Dense(table) = &self.text.embed {
             let (_, hidden) = table.dims2()?;
             if let Some(dtype) = quant.for_width(hidden) {
-                let q = candle_core::quantized::QTensor::quantize(&table.to_dtype(DType::F32)?.contiguous()?, dtype)?;
+                let q = QTensor::quantize(&table.to_dtype(DType::F32)?.contiguous()?, dtype)?;
                 summary.add(dtype, table.elem_count());
-                self.text.embed = Embedding::Quantized { table: std::sync::Arc::new(q), dtype: table.dtype() };
+                self.text.embed = Embedding::Quantized { table: Arc::new(q), dtype: table.dtype() };
             }
         }
         Ok(summary)

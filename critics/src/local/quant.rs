@@ -94,19 +94,19 @@ impl QLinear {
     /// Quantize `w` `[out, in]` (any float dtype).
     pub(crate) fn quantize(w: &Tensor, dtype: GgmlDType) -> Result<Self> {
         let w = w.to_dtype(DType::F32)?.contiguous()?;
-        Self::from_qtensor(QTensor::quantize(&w, dtype)?)
+        Self::from_qtensor(Arc::new(QTensor::quantize(&w, dtype)?))
     }
 
-    /// Take a quantized `[out, in]` weight as it was stored.
-    pub(crate) fn from_qtensor(q: QTensor) -> Result<Self> {
+    /// Take a quantized `[out, in]` weight as it was stored (shared, unless it needs padding).
+    pub(crate) fn from_qtensor(q: Arc<QTensor>) -> Result<Self> {
         let (out_width, in_width) = q.shape().dims2()?;
         let block = q.dtype().block_size();
         // Padding appends whole blocks, so it needs the row to end on a block already.
         let pad_in = FAST_IN_MULTIPLE.is_multiple_of(block) && in_width.is_multiple_of(block);
         let padded_in = if pad_in { in_width.next_multiple_of(FAST_IN_MULTIPLE) } else { in_width };
         let padded_out = out_width.next_multiple_of(FAST_OUT_MULTIPLE);
-        let q = if (padded_in, padded_out) == (in_width, out_width) { q } else { pad_blocks(&q, padded_in, padded_out)? };
-        Ok(QLinear { matmul: QMatMul::from_arc(Arc::new(q))?, in_width, padded_in, out_width, padded_out })
+        let q = if (padded_in, padded_out) == (in_width, out_width) { q } else { Arc::new(pad_blocks(&q, padded_in, padded_out)?) };
+        Ok(QLinear { matmul: QMatMul::from_arc(q)?, in_width, padded_in, out_width, padded_out })
     }
 
     /// Input and output widths.
@@ -241,7 +241,7 @@ pub fn gguf_name(hf: &str) -> Option<String> {
 
 /// The decoder's tensors from a GGUF file, under transformers' names.
 pub(crate) struct GgufDecoder {
-    pub(crate) tensors: HashMap<String, QTensor>,
+    pub(crate) tensors: HashMap<String, Arc<QTensor>>,
     pub(crate) source: String,
 }
 
@@ -286,7 +286,7 @@ impl GgufDecoder {
         for name in names {
             let Some(hf) = by_gguf.get(&name) else { continue };
             let t = content.tensor(&mut file, &name, device).map_err(|e| err(format!("tensor {name}: {e}")))?;
-            tensors.insert(hf.clone(), t);
+            tensors.insert(hf.clone(), Arc::new(t));
         }
         Ok(GgufDecoder { tensors, source })
     }
@@ -339,7 +339,7 @@ mod tests {
             let x = Tensor::randn(0f32, 1.0, (3, inp), &dev).unwrap();
             let q = QTensor::quantize(&w, dtype).unwrap();
             let reference = x.matmul(&q.dequantize(&dev).unwrap().t().unwrap()).unwrap();
-            let lin = QLinear::from_qtensor(q).unwrap();
+            let lin = QLinear::from_qtensor(Arc::new(q)).unwrap();
             assert!(lin.padded_in.is_multiple_of(FAST_IN_MULTIPLE) && lin.padded_out.is_multiple_of(FAST_OUT_MULTIPLE));
             let y = lin.forward(&x).unwrap();
             assert_eq!(y.dims(), &[3, out]);
