@@ -203,6 +203,13 @@ pub(crate) struct TrainGrpoArgs {
     /// KL estimator: low_var_kl (k3), kl (k1), abs, mse (k2).
     #[arg(long, default_value_t = GrpoConfig::default().kl_estimator)]
     pub kl_estimator: KlEstimator,
+    /// Policy updates per rollout: the responses split in order into this many mini-batches,
+    /// one optimizer step each (verl's ppo_mini_batch_size x n = prompts x group size / this).
+    #[arg(long, default_value_t = GrpoConfig::default().mini_batches)]
+    pub mini_batches: usize,
+    /// Passes over the rollout's mini-batches.
+    #[arg(long, default_value_t = GrpoConfig::default().ppo_epochs)]
+    pub ppo_epochs: usize,
     /// Sequences per forward/backward pass.
     #[arg(long, default_value_t = GrpoConfig::default().micro_batch)]
     pub micro_batch: usize,
@@ -497,6 +504,8 @@ fn grpo(a: TrainGrpoArgs, quiet: bool) -> Result<ExitCode> {
         clip_dual: a.clip_dual,
         kl_coef: a.kl_coef,
         kl_estimator: a.kl_estimator,
+        mini_batches: a.mini_batches,
+        ppo_epochs: a.ppo_epochs,
         micro_batch: a.micro_batch,
         max_grad_norm: a.max_grad_norm,
         weights: a.weights.weights(),

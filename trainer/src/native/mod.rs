@@ -48,6 +48,14 @@ pub fn target_logprobs(logits: &Tensor, targets: &[u32], temperature: f64) -> Re
     Ok(logp.gather(&index, 1)?.squeeze(1)?)
 }
 
+/// The entropy of `softmax(logits / temperature)` per row `[rows]` (verl's `entropy_from_logits`:
+/// `logsumexp(z) − Σ softmax(z)·z`), for logging the rollout policy's spread.
+pub fn token_entropy(logits: &Tensor, temperature: f64) -> Result<Tensor, TrainError> {
+    let z = if (temperature - 1.0).abs() > f64::EPSILON { (logits / temperature)? } else { logits.clone() };
+    let logp = candle_nn::ops::log_softmax(&z, D::Minus1)?;
+    Ok((logp.exp()? * logp)?.sum(D::Minus1)?.neg()?)
+}
+
 /// Sum `grads` of `vars` from one backward pass into `acc` (gradient accumulation).
 pub fn accumulate(acc: &mut [Option<Tensor>], vars: &[Var], grads: &candle_core::backprop::GradStore) -> Result<(), TrainError> {
     for (slot, var) in acc.iter_mut().zip(vars) {
