@@ -83,6 +83,21 @@ def build_tokenizer():
     return tok
 
 
+def special_token_ids(tok):
+    """The Qwen2.5-VL config's token ids, from a tokenizer with SPECIAL added."""
+    ids = {t: tok.token_to_id(t) for t in SPECIAL}
+    return {
+        "bos_token_id": ids["<|endoftext|>"],
+        "eos_token_id": ids["<|im_end|>"],
+        "pad_token_id": ids["<|endoftext|>"],
+        "vision_start_token_id": ids["<|vision_start|>"],
+        "vision_end_token_id": ids["<|vision_end|>"],
+        "vision_token_id": ids["<|image_pad|>"],
+        "image_token_id": ids["<|image_pad|>"],
+        "video_token_id": ids["<|video_pad|>"],
+    }
+
+
 def images(out):
     a = Image.new("RGB", (300, 220), (240, 240, 245))
     d = ImageDraw.Draw(a)
@@ -105,7 +120,6 @@ def build(out):
     torch.manual_seed(0)
     tok = build_tokenizer()
     tok.save(os.path.join(out, "tokenizer.json"))
-    ids = {t: tok.token_to_id(t) for t in SPECIAL}
     vocab = tok.get_vocab_size()
     config = Qwen2_5_VLConfig(
         vocab_size=vocab,
@@ -120,14 +134,7 @@ def build(out):
         rope_theta=1000000.0,
         rope_scaling={"type": "mrope", "mrope_section": [2, 3, 3]},
         tie_word_embeddings=False,
-        bos_token_id=ids["<|endoftext|>"],
-        eos_token_id=ids["<|im_end|>"],
-        pad_token_id=ids["<|endoftext|>"],
-        vision_start_token_id=ids["<|vision_start|>"],
-        vision_end_token_id=ids["<|vision_end|>"],
-        vision_token_id=ids["<|image_pad|>"],
-        image_token_id=ids["<|image_pad|>"],
-        video_token_id=ids["<|video_pad|>"],
+        **special_token_ids(tok),
         vision_config={
             "depth": 4,
             "hidden_size": 32,

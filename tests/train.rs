@@ -56,6 +56,28 @@ fn sft_args<'a>(fixture: &'a str, out: &'a str, extra: &[&'a str]) -> Vec<&'a st
 }
 
 #[test]
+fn full_parameter_sft_resumes_after_a_kill_to_the_same_weights() {
+    let sb = Sandbox::new();
+    sb.run(&["-q", "synth", "--out", "data", "--sim-seeds", "1"]).expect_code(0);
+    let fx = fixture().display().to_string();
+    sb.run(&sft_args(&fx, "a", &["--full"])).expect_code(0);
+    for f in ["model.safetensors", "config.json", "tokenizer.json", "precritic.json", "merged/model.safetensors", "checkpoints/step-000002/trained.safetensors"]
+    {
+        assert!(sb.path("a").join(f).is_file(), "a/{f} missing");
+    }
+    assert!(!sb.path("a/adapter_config.json").exists(), "a full run writes no adapter");
+    let crashed = sb.run(&sft_args(&fx, "b", &["--full", "--crash-after-step", "2"]));
+    assert_ne!(crashed.code, 0, "the crash hook aborts the process");
+    let resumed = sb.run(&sft_args(&fx, "b", &["--full"])).expect_code(0);
+    let s: Value = serde_json::from_str(&resumed.stdout).unwrap();
+    assert_eq!(s["summary"]["resumed_from"], 2, "{s}");
+    let same = std::fs::read(sb.path("a/model.safetensors")).unwrap() == std::fs::read(sb.path("b/model.safetensors")).unwrap();
+    assert!(same, "the resumed full run's weights differ from the uninterrupted run's");
+    let lora = sb.run(&sft_args(&fx, "c", &["--full", "--lora"]));
+    assert_ne!(lora.code, 0, "--full and --lora together are refused");
+}
+
+#[test]
 fn sft_resumes_after_a_kill_then_grpo_and_the_critics_run() {
     let sb = Sandbox::new();
     sb.run(&["-q", "synth", "--out", "data", "--sim-seeds", "1"]).expect_code(0);

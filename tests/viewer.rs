@@ -214,3 +214,60 @@ fn serve_renders_screenshots_on_request_and_stays_inside_the_run_directory() {
     child.kill().unwrap();
     child.wait().unwrap();
 }
+
+#[test]
+fn the_training_loop_runs_end_to_end_resumes_and_its_report_renders_in_a_browser() {
+    // `train loop --quick`: every stage at a few steps (the pipeline, not a measurement).
+    let sb = Sandbox::new();
+    let first = sb.run(&["-q", "train", "loop", "--quick", "--out", "L", "--json"]).expect_code(0);
+    let report: Value = serde_json::from_str(&first.stdout).unwrap();
+    let read: Value = serde_json::from_str(&std::fs::read_to_string(sb.path("L/loop.json")).unwrap()).unwrap();
+    assert_eq!(report, read, "loop.json is what --json printed");
+    let benches = read["benches"].as_array().unwrap();
+    assert_eq!(benches.len(), 2, "the held-out-seeds and the held-out-templates benches");
+    for b in benches {
+        let names: Vec<&str> = b[1]["critics"].as_array().unwrap().iter().map(|c| c[0].as_str().unwrap()).collect();
+        assert_eq!(names[..3], ["untrained", "sft", "grpo"], "{names:?}");
+        assert!(b[1]["action_type_baseline"]["overall"]["rows"].as_u64().unwrap() > 0);
+    }
+    let online: Vec<&str> = read["online"].as_array().unwrap().iter().map(|o| o["critic"].as_str().unwrap()).collect();
+    assert_eq!(online.len(), 4, "none, rules, SFT and GRPO online: {online:?}");
+    assert!(online[0] == "none" && online[1] == "rules");
+    for f in [
+        "L/sft/merged/config.json",
+        "L/sft/model.safetensors",
+        "L/grpo/adapter_model.safetensors",
+        "L/grpo/merged/model.safetensors",
+        "L/loop/online-run/report.json",
+    ] {
+        assert!(sb.path(f).is_file(), "{f}");
+    }
+    assert!(read["stages"].as_array().unwrap().iter().any(|s| s["stage"] == "online"));
+
+    // Run again: every stage finds its outputs and the report is the same, bar the timings.
+    let again = sb.run(&["-q", "train", "loop", "--quick", "--out", "L", "--json"]).expect_code(0);
+    let again: Value = serde_json::from_str(&again.stdout).unwrap();
+    for key in ["benches", "online", "grpo_vs_sft", "reward_rise"] {
+        assert_eq!(again[key], read[key], "{key} changed on resuming");
+    }
+    assert_eq!(again["sft"]["resumed_from"], again["sft"]["steps"], "SFT was not trained again");
+
+    // The page in a browser: every plot decoded.
+    let Some(exe) = chromium() else {
+        let msg = "\n\n!!!!!!!! tests/viewer.rs: Chromium is not installed (apt-get install chromium), so the training report was NOT checked in a browser !!!!!!!!\n\n";
+        assert!(std::env::var_os("CI").is_none(), "{msg}");
+        eprintln!("{msg}");
+        return;
+    };
+    let url = format!("file://{}", sb.path("L/index.html").display());
+    let profile = sb.path("chrome-profile");
+    let dom = String::from_utf8(browser(&exe, &profile, (1200, 3000), &["--dump-dom"], &url).stdout).unwrap();
+    let plots: Vec<&str> = dom.split("<img class=\"plot\"").skip(1).collect();
+    assert!(plots.len() >= 8, "the accuracy-per-checkpoint, SFT and GRPO plots: {} on the page", plots.len());
+    for p in &plots {
+        let loaded = p.split("data-loaded=\"").nth(1).and_then(|r| r.split('"').next()).unwrap_or("");
+        assert!(loaded.parse::<u32>().is_ok_and(|w| w > 0), "a plot did not decode: {}", &p[..p.len().min(160)]);
+    }
+    assert!(dom.contains("held-out templates") && dom.contains("Online"), "the tables are on the page");
+    browser(&exe, &profile, (1200, 3000), &[&format!("--screenshot={}", artifacts().join("train-loop-report.png").display())], &url);
+}

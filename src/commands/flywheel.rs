@@ -372,7 +372,7 @@ fn default_flywheel(args: FlywheelArgs, quiet: bool) -> Result<ExitCode> {
     if !quiet {
         eprintln!("no subcommand: the flywheel on a simulator run ({}, scripted agent, no critic, seeds {})", run_dir.display(), args.sim_seeds);
     }
-    let executed = super::run::scripted_sim_run(&run_dir, super::parse_seeds(&args.sim_seeds)?, quiet)?;
+    let executed = super::run::scripted_sim_run(&run_dir, super::parse_seeds(&args.sim_seeds)?, None, quiet)?;
     if executed.report.run.errored > 0 {
         bail!("the simulator run in {} had errored episodes; re-run to retry them", run_dir.display());
     }

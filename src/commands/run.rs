@@ -280,17 +280,31 @@ pub(crate) fn execute_run(args: &RunArgs, quiet: bool) -> Result<Executed> {
 /// `run_dir` (resumed when it exists): the trajectories that `synth` and `train` make their data
 /// and held-out benches from. The same run as `precritic run --env sim --critics none --seeds
 /// SEEDS --run-dir DIR`.
-pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, quiet: bool) -> Result<Executed> {
-    let backends = registry::backends(None, true)?;
+pub(crate) fn scripted_sim_run(run_dir: &Path, seeds: Vec<u64>, only_tasks: Option<&[String]>, quiet: bool) -> Result<Executed> {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+    scripted_sim_run_with(run_dir, seeds, only_tasks, &[harness::Spec::parse("none")?], cores, quiet)
+}
+
+/// [`scripted_sim_run`] with each of `critics` judging the agent's proposals, `jobs` episodes at
+/// a time.
+pub(crate) fn scripted_sim_run_with(
+    run_dir: &Path,
+    seeds: Vec<u64>,
+    only_tasks: Option<&[String]>,
+    critics: &[harness::Spec],
+    jobs: usize,
+    quiet: bool,
+) -> Result<Executed> {
+    let backends = registry::backends(None, true)?;
+    let tasks = envs::sim::tasks().into_iter().filter(|t| only_tasks.is_none_or(|only| only.contains(&t.id))).collect();
     let plan = RunPlan {
         environment: Arc::new(envs::sim::SimProvider),
-        tasks: envs::sim::tasks(),
+        tasks,
         seeds,
         agents: registry::agents("scripted", &backends)?,
-        critics: registry::critics("none", &backends)?,
+        critics: critics.iter().map(|c| registry::critic(c, &backends)).collect::<Result<Vec<_>>>()?,
         loop_config: LoopConfig::default(),
-        jobs: cores,
+        jobs,
         retry_errored: true,
         render_screenshots: false,
         durability: harness::journal::Durability::GroupCommit,

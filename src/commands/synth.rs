@@ -114,7 +114,7 @@ fn default_sim_run(out: &Path, seeds: &str, quiet: bool) -> Result<PathBuf> {
     if !quiet {
         eprintln!("no --from: synthesizing from a simulator run ({}, scripted agent, seeds {seeds})", dir.display());
     }
-    let executed = super::run::scripted_sim_run(&dir, super::parse_seeds(seeds)?, quiet)?;
+    let executed = super::run::scripted_sim_run(&dir, super::parse_seeds(seeds)?, None, quiet)?;
     if executed.report.run.errored > 0 {
         bail!("the simulator run in {} had errored episodes; re-run to retry them", dir.display());
     }

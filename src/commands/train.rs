@@ -1,11 +1,13 @@
-//! `precritic train`: engine exports, native LoRA SFT and CP-GRPO, and adapter merges — flags
-//! to `trainer::{engines, native, recipe}` configs, and what they print.
+//! `precritic train`: engine exports, native SFT (LoRA or full) and CP-GRPO, adapter merges and
+//! the whole loop — flags to `trainer::{engines, native, recipe, pipeline}` configs, and what
+//! they print.
 //!
-//! With no flags, `train sft` and then `train grpo` run the whole recipe on the embedded default
-//! (`trainer::recipe`): the tiny fixture Qwen2.5-VL (written to `train/base-tiny`), data
-//! synthesized from a simulator run (`train/data`), a held-out simulator bench of other seeds
-//! (`train/heldout-bench`), and run directories `train/sft` and `train/grpo`, each resumable by
-//! running the command again.
+//! With no flags, `train sft` and then `train grpo` run the recipe on the embedded default
+//! (`trainer::recipe`): the small random Qwen2.5-VL of `trainer/assets/critic_base` (written to
+//! `train/base`), data synthesized from a simulator run (`train/data`), two held-out simulator
+//! benches (`train/heldout-bench`: other seeds; `train/heldout-templates-bench`: other task
+//! templates), and run directories `train/sft` and `train/grpo`, each resumable by running the
+//! command again. `train loop` runs all of it and the online stage, with one report.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -39,7 +41,7 @@ pub(crate) enum TrainCommand {
     /// Write what an engine needs from a `precritic synth` corpus: datasets, a launch script or
     /// config with the paper's recipe, the reward plug-ins, a README.
     Export(TrainExportArgs),
-    /// LoRA SFT of a local Qwen2.5-VL critic in candle. With no flags: the tiny fixture model on
+    /// LoRA SFT of a local Qwen2.5-VL critic in candle. With no flags: the small embedded base on
     /// data synthesized from a simulator run, scored on a held-out simulator bench.
     Sft(Box<TrainSftArgs>),
     /// CP-GRPO of a local Qwen2.5-VL critic in candle, from a merged SFT checkpoint. With no
@@ -47,6 +49,26 @@ pub(crate) enum TrainCommand {
     Grpo(Box<TrainGrpoArgs>),
     /// Fold a PEFT LoRA adapter into its base: a full checkpoint `local:PATH` and transformers load.
     Merge(TrainMergeArgs),
+    /// The whole recipe on the embedded default: synthesize, SFT, CP-GRPO, score the untrained,
+    /// SFT and GRPO critics on both held-out sim benches, run them online against none and rules
+    /// on sim tasks the data never saw, and write one report (DIR/index.html, DIR/loop.json).
+    Loop(TrainLoopArgs),
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct TrainLoopArgs {
+    /// Where everything goes; re-running on it resumes each stage.
+    #[arg(long, default_value = recipe::DEFAULT_ROOT)]
+    pub out: PathBuf,
+    /// A few steps of every stage: the pipeline end to end, not a measurement (for tests).
+    #[arg(long)]
+    pub quick: bool,
+    /// cpu or cuda (needs a `--features cuda` build).
+    #[arg(long, default_value_t = DeviceKind::Cpu)]
+    pub device: DeviceKind,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// LoRA settings shared by `train sft` and `train grpo`.
@@ -65,7 +87,7 @@ pub(crate) struct LoraArgs {
 
 #[derive(Debug, Args)]
 pub(crate) struct TrainSftArgs {
-    /// Base checkpoint directory (default: the tiny fixture model, written to train/base-tiny).
+    /// Base checkpoint directory (default: the small embedded base, written to train/base).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// A `precritic synth` directory or a ShareGPT .jsonl (a flywheel export); default: data
@@ -81,6 +103,14 @@ pub(crate) struct TrainSftArgs {
     pub bench: Option<PathBuf>,
     #[command(flatten)]
     pub lora: LoraArgs,
+    /// Train every decoder weight instead of LoRA adapters: the run directory becomes a full
+    /// checkpoint and the --lora-* flags are unused (the default for small models, hidden size at
+    /// most 256, such as the embedded base).
+    #[arg(long, conflicts_with = "lora_adapters")]
+    pub full: bool,
+    /// Train LoRA adapters (the default for models wider than 256).
+    #[arg(long = "lora")]
+    pub lora_adapters: bool,
     /// LoRA dropout.
     #[arg(long, default_value_t = SftConfig::default().lora.dropout)]
     pub lora_dropout: f64,
@@ -111,9 +141,9 @@ pub(crate) struct TrainSftArgs {
     /// Checkpoint every N steps.
     #[arg(long, default_value_t = SftConfig::default().save_every)]
     pub save_every: u64,
-    /// Validate every N steps (0: at the start and the end only).
-    #[arg(long, default_value_t = SftConfig::default().eval_every)]
-    pub eval_every: u64,
+    /// Validate every N steps (0: at the start and the end only; default 0, 50 for small models).
+    #[arg(long)]
+    pub eval_every: Option<u64>,
     /// Validation samples (0: all).
     #[arg(long)]
     pub eval_samples: Option<usize>,
@@ -126,7 +156,7 @@ pub(crate) struct TrainSftArgs {
     /// Use at most N training samples (0: all).
     #[arg(long)]
     pub max_samples: Option<usize>,
-    /// Image bounds (default: OS-Oracle's 3136 / 2007040; the tiny default model uses 50176).
+    /// Image bounds (default: OS-Oracle's 3136 / 2007040; small models (hidden size at most 256) use 50176).
     #[arg(long)]
     pub min_pixels: Option<u64>,
     /// Image bounds.
@@ -170,10 +200,10 @@ pub(crate) struct TrainGrpoArgs {
     /// Learning rate (constant).
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Optimizer steps, one rollout each (default 20; 8 for the tiny default model).
+    /// Optimizer steps, one rollout each (default 20; 8 for small models).
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Prompts per rollout (default 2; 1 for the tiny default model).
+    /// Prompts per rollout (default 2; 1 for small models).
     #[arg(long)]
     pub prompts_per_step: Option<usize>,
     /// Responses per prompt (the paper's group size: 16).
@@ -298,6 +328,7 @@ pub(crate) fn train(args: TrainArgs, quiet: bool) -> Result<ExitCode> {
         TrainCommand::Sft(a) => sft(*a, quiet),
         TrainCommand::Grpo(a) => grpo(*a, quiet),
         TrainCommand::Merge(a) => merge(a),
+        TrainCommand::Loop(a) => train_loop(a, quiet),
     }
 }
 
@@ -324,9 +355,88 @@ struct Host {
     quiet: bool,
 }
 
+/// [`Host`] with a progress bar for the loop's training stages.
+struct LoopHostImpl {
+    host: Host,
+    bar: StageBar,
+}
+
+impl RecipeHost for LoopHostImpl {
+    fn sim_tasks(&self) -> Vec<String> {
+        self.host.sim_tasks()
+    }
+    fn scripted_sim_run(&self, run_dir: &Path, seeds: Vec<u64>, tasks: &[String]) -> Result<(), String> {
+        self.host.scripted_sim_run(run_dir, seeds, tasks)
+    }
+    fn judge_and_score(&self, bench: Bench, specs: &[Spec], out: &Path) -> Result<critics::bench::score::ScoreReport, String> {
+        self.host.judge_and_score(bench, specs, out)
+    }
+    fn renderers(&self) -> SceneRenderers {
+        self.host.renderers()
+    }
+    fn note(&self, line: &str) {
+        self.host.note(line)
+    }
+}
+
+impl trainer::pipeline::LoopHost for LoopHostImpl {
+    fn online_run(&self, run_dir: &Path, critics: &[Spec], tasks: &[String], seeds: Vec<u64>) -> Result<harness::report::Report, String> {
+        self.host.note(&format!("online: {} tasks x {} seeds x {} critics into {}", tasks.len(), seeds.len(), critics.len(), run_dir.display()));
+        // Four episodes at a time: the local critics' judgements batch in one decoding thread.
+        let executed = super::run::scripted_sim_run_with(run_dir, seeds, Some(tasks), critics, 4, true).map_err(|e| format!("{e:#}"))?;
+        Ok(executed.report)
+    }
+    fn progress(&self) -> &dyn trainer::progress::Progress {
+        &self.bar
+    }
+    fn font(&self) -> &'static [u8] {
+        envs::font()
+    }
+}
+
+fn train_loop(a: TrainLoopArgs, quiet: bool) -> Result<ExitCode> {
+    let host = LoopHostImpl { host: Host { quiet }, bar: StageBar::new(quiet) };
+    let options = trainer::pipeline::LoopOptions { root: a.out.clone(), quick: a.quick, device: a.device.open()? };
+    let report = trainer::pipeline::run_loop(&options, &host)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    for (title, f) in &report.benches {
+        print_figures(title, f);
+    }
+    let rr = &report.reward_rise;
+    println!(
+        "\nCP-GRPO mean reward {:.3} (first quarter) -> {:.3} (last quarter), difference {:+.3} [95% {:+.3}, {:+.3}]",
+        rr.first_quarter, rr.last_quarter, rr.difference, rr.ci95.lo, rr.ci95.hi
+    );
+    for p in &report.grpo_vs_sft {
+        println!("GRPO vs SFT on {}: {} rows, GRPO alone right {}, SFT alone right {}, McNemar p {:.3}", p.bench, p.rows, p.grpo_only, p.sft_only, p.mcnemar_p);
+    }
+    println!("\nonline ({}):", report.online_run.display());
+    for o in &report.online {
+        let vs = o
+            .vs_none
+            .as_ref()
+            .map(|v| format!("{:+.1} pts vs none [{:+.1}, {:+.1}]", v.difference * 100.0, v.ci95.lo * 100.0, v.ci95.hi * 100.0))
+            .unwrap_or_default();
+        let rate = |x: Option<f64>| x.map(|v| format!("{:.1}%", v * 100.0)).unwrap_or_else(|| "–".into());
+        println!("  {:<48} success {:5.1}% of {:3}  {vs}  TPR {} TNR {}", o.critic, o.success_rate * 100.0, o.episodes, rate(o.tpr), rate(o.tnr));
+    }
+    let total: f64 = report.stages.iter().map(|s| s.seconds).sum();
+    let stages: Vec<String> = report.stages.iter().map(|s| format!("{} {:.0} s", s.stage, s.seconds)).collect();
+    println!("\n{:.0} s: {}", total, stages.join(", "));
+    println!("report: {} (and loop.json beside it)", report.html.display());
+    Ok(ExitCode::SUCCESS)
+}
+
 impl RecipeHost for Host {
-    fn scripted_sim_run(&self, run_dir: &Path, seeds: Vec<u64>) -> Result<(), String> {
-        let executed = super::run::scripted_sim_run(run_dir, seeds, true).map_err(|e| format!("{e:#}"))?;
+    fn sim_tasks(&self) -> Vec<String> {
+        envs::sim::tasks().into_iter().map(|t| t.id).collect()
+    }
+
+    fn scripted_sim_run(&self, run_dir: &Path, seeds: Vec<u64>, tasks: &[String]) -> Result<(), String> {
+        let executed = super::run::scripted_sim_run(run_dir, seeds, Some(tasks), true).map_err(|e| format!("{e:#}"))?;
         if executed.report.run.errored > 0 {
             return Err(format!("the simulator run in {} had errored episodes; re-run to retry them", run_dir.display()));
         }
@@ -361,39 +471,78 @@ impl LoraArgs {
     }
 }
 
-fn print_figures(f: &BenchFigures) {
-    println!("\nheld-out bench {} ({} rows):", f.bench.display(), f.rows);
-    for (name, acc) in &f.accuracy {
-        println!("  {name:<28} accuracy {:.1}%", acc * 100.0);
+/// The benches scored after a stage: `--bench`, or with the default data both default benches.
+fn held_out_benches(explicit: Option<&PathBuf>, defaults: bool, root: &Path, host: &Host) -> Result<Vec<(&'static str, PathBuf)>> {
+    Ok(match (explicit, defaults) {
+        (Some(b), _) => vec![("held-out bench", b.clone())],
+        (None, true) => {
+            let b = recipe::default_benches(root, host, &recipe::RecipeScale::full())?;
+            vec![("held-out seeds", b.seeds), ("held-out templates", b.templates)]
+        }
+        (None, false) => vec![],
+    })
+}
+
+/// Judge each bench with `critics` into `out/<bench name>-run`.
+fn score_benches(
+    benches: &[(&'static str, PathBuf)],
+    critics: &[(String, Spec)],
+    out: &Path,
+    data: &Path,
+    host: &Host,
+) -> Result<Vec<(&'static str, BenchFigures)>> {
+    benches
+        .iter()
+        .map(|(title, b)| {
+            let name = b.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "bench".into());
+            Ok((*title, recipe::score_bench(b, critics, &out.join(format!("{name}-run")), Some(data), host)?))
+        })
+        .collect()
+}
+
+/// `{"held-out seeds": figures, ...}` for `--json`.
+fn figures_json(figures: &[(&'static str, BenchFigures)]) -> serde_json::Value {
+    serde_json::Value::Object(figures.iter().map(|(t, f)| ((*t).to_string(), serde_json::to_value(f).unwrap_or_default())).collect())
+}
+
+fn print_figures(title: &str, f: &BenchFigures) {
+    println!("\n{title} {} ({} rows), accuracy [95% Wilson]:", f.bench.display(), f.rows);
+    let pct = |a: &recipe::Accuracy| format!("{:5.1}% [{:4.1}, {:4.1}]", a.accuracy * 100.0, a.lo * 100.0, a.hi * 100.0);
+    let platforms: Vec<String> = f.majority_class.platforms.keys().cloned().collect();
+    println!("  {:<28} {:<22} {}", "", "overall", platforms.iter().map(|p| format!("{p:<22}")).collect::<String>());
+    let line = |name: &str, fig: &recipe::Figures| {
+        let per: String = platforms.iter().map(|p| format!("{:<22}", fig.platforms.get(p).map(pct).unwrap_or_else(|| "–".into()))).collect();
+        let extra = fig.unreadable.map(|u| format!("  ({u} unreadable)")).unwrap_or_default();
+        println!("  {name:<28} {:<22} {per}{extra}", pct(&fig.overall));
+    };
+    for (name, fig) in &f.critics {
+        line(name, fig);
     }
-    println!("  {:<28} accuracy {:.1}%", "majority class", f.majority_class * 100.0);
-    if let Some(a) = f.action_type_baseline {
-        println!("  {:<28} accuracy {:.1}%", "action type only", a * 100.0);
+    line("majority class", &f.majority_class);
+    if let Some(a) = &f.action_type_baseline {
+        line("action type only", a);
     }
 }
 
 fn sft(a: TrainSftArgs, quiet: bool) -> Result<ExitCode> {
     let host = Host { quiet };
     let root = Path::new(recipe::DEFAULT_ROOT);
-    let tiny = a.model.is_none();
+    let small = a.model.is_none();
     let base = match &a.model {
         Some(m) => m.clone(),
-        None => recipe::tiny_base(root)?,
+        None => recipe::default_base(root)?,
     };
     let default_data_used = a.data.is_none();
     let data_dir = match &a.data {
         Some(d) => d.clone(),
-        None => recipe::default_data(root, &host)?,
+        None => recipe::default_data(root, &host, &recipe::RecipeScale::full())?,
     };
-    let bench = match (&a.bench, default_data_used) {
-        (Some(b), _) => Some(b.clone()),
-        (None, true) => Some(recipe::default_bench(root, &host)?),
-        (None, false) => None,
-    };
+    let benches = held_out_benches(a.bench.as_ref(), default_data_used, root, &host)?;
     let out = a.out.clone().unwrap_or_else(|| root.join("sft"));
-    let defaults = recipe::sft_defaults(tiny);
+    let defaults = recipe::sft_defaults(small);
     let config = SftConfig {
         lora: a.lora.config(a.lora_dropout),
+        full: a.full || (defaults.full && !a.lora_adapters),
         learning_rate: a.lr.unwrap_or(defaults.learning_rate),
         epochs: a.epochs,
         max_steps: a.max_steps.unwrap_or(defaults.max_steps),
@@ -404,7 +553,7 @@ fn sft(a: TrainSftArgs, quiet: bool) -> Result<ExitCode> {
         weight_decay: a.weight_decay,
         seed: a.seed,
         save_every: a.save_every,
-        eval_every: a.eval_every,
+        eval_every: a.eval_every.unwrap_or(defaults.eval_every),
         eval_samples: a.eval_samples.unwrap_or(defaults.eval_samples),
         eval_max_new_tokens: a.eval_max_new_tokens.unwrap_or(defaults.eval_max_new_tokens),
         cutoff_len: a.cutoff_len,
@@ -426,18 +575,13 @@ fn sft(a: TrainSftArgs, quiet: bool) -> Result<ExitCode> {
         crash_after_step: a.crash_after_step,
     };
     let summary = run_sft(&job)?;
-    let figures = match &bench {
-        Some(b) => {
-            let tokens = ("max_new_tokens", config.eval_max_new_tokens.to_string());
-            let untrained = recipe::local_critic(&base, &[("max_pixels", config.max_pixels.to_string()), tokens.clone()]);
-            let trained = recipe::local_critic(&out, &[tokens]);
-            let critics = recipe::stage_critics(&[("untrained", untrained), ("sft", trained)]);
-            Some(recipe::score_bench(b, &critics, &out.join("heldout-bench-run"), Some(&data_dir), &host)?)
-        }
-        None => None,
-    };
+    let tokens = ("max_new_tokens", config.eval_max_new_tokens.to_string());
+    let untrained = recipe::local_critic(&base, &[("max_pixels", config.max_pixels.to_string()), tokens.clone()]);
+    let trained = recipe::local_critic(&out, &[tokens]);
+    let critics = recipe::stage_critics(&[("untrained", untrained), ("sft", trained)]);
+    let figures = score_benches(&benches, &critics, &out, &data_dir, &host)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"summary": summary, "heldout": figures}))?);
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"summary": summary, "heldout": figures_json(&figures)}))?);
         return Ok(ExitCode::SUCCESS);
     }
     if summary.resumed_from > 0 {
@@ -460,11 +604,12 @@ fn sft(a: TrainSftArgs, quiet: bool) -> Result<ExitCode> {
         None => "–".into(),
     };
     println!("validation before: {}; after: {}", fmt(&summary.first_eval), fmt(&summary.last_eval));
-    if let Some(f) = &figures {
-        print_figures(f);
+    for (title, f) in &figures {
+        print_figures(title, f);
     }
+    let what = if config.full { "full checkpoint" } else { "adapter (PEFT)" };
     println!(
-        "\nadapter (PEFT) in {}, merged checkpoint in {}, metrics.jsonl and plots/ beside them; use it as `--critics local:{}`",
+        "\n{what} in {}, merged checkpoint in {}, metrics.jsonl and plots/ beside them; use it as `--critics local:{}`",
         out.display(),
         summary.merged.display(),
         out.display()
@@ -482,11 +627,7 @@ fn grpo(a: TrainGrpoArgs, quiet: bool) -> Result<ExitCode> {
     }
     let data_dir = a.data.clone().unwrap_or_else(|| root.join("data"));
     let files = trainer::native::data::resolve(&data_dir)?;
-    let bench = match (&a.bench, defaults_chain && a.data.is_none()) {
-        (Some(b), _) => Some(b.clone()),
-        (None, true) => Some(recipe::default_bench(root, &host)?),
-        (None, false) => None,
-    };
+    let benches = held_out_benches(a.bench.as_ref(), defaults_chain && a.data.is_none(), root, &host)?;
     let out = a.out.clone().unwrap_or_else(|| root.join("grpo"));
     // The SFT run's image bounds and the model's size decide the defaults.
     let defaults = recipe::grpo_defaults(&recipe::probe_checkpoint(&model)?);
@@ -531,24 +672,19 @@ fn grpo(a: TrainGrpoArgs, quiet: bool) -> Result<ExitCode> {
         font: envs::font(),
     };
     let summary = run_grpo(&job)?;
-    let figures = match &bench {
-        Some(b) => {
-            let tokens = [("max_new_tokens", config.max_new_tokens.to_string())];
-            let critics = recipe::stage_critics(&[("sft", recipe::local_critic(&model, &tokens)), ("grpo", recipe::local_critic(&out, &tokens))]);
-            Some(recipe::score_bench(b, &critics, &out.join("heldout-bench-run"), Some(&data_dir), &host)?)
-        }
-        None => None,
-    };
+    let tokens = [("max_new_tokens", config.max_new_tokens.to_string())];
+    let critics = recipe::stage_critics(&[("sft", recipe::local_critic(&model, &tokens)), ("grpo", recipe::local_critic(&out, &tokens))]);
+    let figures = score_benches(&benches, &critics, &out, &data_dir, &host)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"summary": summary, "heldout": figures}))?);
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"summary": summary, "heldout": figures_json(&figures)}))?);
         return Ok(ExitCode::SUCCESS);
     }
     println!(
         "CP-GRPO: {} steps ({} prompts x {} samples each), {:.1} s; mean reward {:.3} over the first quarter of steps, {:.3} over the last",
         summary.steps, config.prompts_per_step, config.group_size, summary.seconds, summary.reward_first_quarter, summary.reward_last_quarter
     );
-    if let Some(f) = &figures {
-        print_figures(f);
+    for (title, f) in &figures {
+        print_figures(title, f);
     }
     println!("\nadapter (PEFT) in {}, merged checkpoint in {}; use it as `--critics local:{}`", out.display(), summary.merged.display(), out.display());
     Ok(ExitCode::SUCCESS)

@@ -38,6 +38,7 @@
 pub mod engines;
 pub mod flywheel;
 pub mod native;
+pub mod pipeline;
 pub mod progress;
 pub mod recipe;
 pub mod reward;

@@ -61,10 +61,11 @@ fn write_split(dir: &Path, name: &str, n: u32, first_variant: u32) -> PathBuf {
     path
 }
 
-fn train(dir: &Path, learning_rate: f64) -> (SftSummary, Vec<f64>) {
+fn train(dir: &Path, learning_rate: f64, full: bool) -> (SftSummary, Vec<f64>) {
     let data = DataFiles { train: write_split(dir, "train", 16, 0), validation: Some(write_split(dir, "validation", 12, 100)) };
-    let out = dir.join(format!("run-lr{learning_rate}"));
+    let out = dir.join(format!("run-lr{learning_rate}-full{full}"));
     let config = SftConfig {
+        full,
         learning_rate,
         max_steps: 40,
         grad_accum: 2,
@@ -103,7 +104,7 @@ fn mean(xs: &[f64]) -> f64 {
 #[test]
 fn a_few_dozen_steps_on_two_screens_drive_the_loss_and_the_verdict_error_down() {
     let dir = tempfile::tempdir().unwrap();
-    let (trained, losses) = train(dir.path(), 1e-2);
+    let (trained, losses) = train(dir.path(), 1e-2, false);
     let (before, after) = (trained.first_eval.unwrap(), trained.last_eval.unwrap());
     let (first, last) = (mean(&losses[..5]), mean(&losses[losses.len() - 5..]));
     eprintln!(
@@ -117,9 +118,36 @@ fn a_few_dozen_steps_on_two_screens_drive_the_loss_and_the_verdict_error_down() 
     assert_eq!(after.unreadable, 0, "some trained critiques have no readable verdict");
 
     // The control: the same run with a zero learning rate learns nothing.
-    let (control, control_losses) = train(dir.path(), 0.0);
+    let (control, control_losses) = train(dir.path(), 0.0, false);
     let c = control.last_eval.unwrap();
     eprintln!("lr 0: training loss {:.3} -> {:.3}; validation accuracy {:?}", control_losses[0], control_losses[control_losses.len() - 1], c.accuracy);
     assert!(c.accuracy.unwrap_or(0.0) <= 0.5, "without updates the model already judges {:?} right: the toy set does not test learning", c.accuracy);
     assert!(mean(&control_losses[control_losses.len() - 5..]) > first * 0.8, "without updates the training loss fell");
+}
+
+#[test]
+fn full_parameter_training_learns_the_two_screens_and_its_run_directory_is_a_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let (trained, losses) = train(dir.path(), 3e-3, true);
+    let (before, after) = (trained.first_eval.unwrap(), trained.last_eval.unwrap());
+    let (first, last) = (mean(&losses[..5]), mean(&losses[losses.len() - 5..]));
+    eprintln!("full, lr 3e-3: training loss {first:.3} -> {last:.3}; validation accuracy {:?} -> {:?}", before.accuracy, after.accuracy);
+    assert!(last < first * 0.4, "the training loss fell only from {first:.3} to {last:.3}");
+    assert!(after.accuracy.unwrap() >= 11.0 / 12.0, "after training, {:?} of the validation verdicts are right", after.accuracy);
+    // Every decoder weight trained, none of the vision tower's.
+    let base = candle_core::safetensors::load(fixture().join("model.safetensors"), &Device::Cpu).unwrap();
+    let out = candle_core::safetensors::load(trained.out.join("model.safetensors"), &Device::Cpu).unwrap();
+    assert_eq!(base.len(), out.len(), "the trained checkpoint has the base's tensors");
+    for (name, t) in &base {
+        let diff = (t - &out[name]).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        if name.starts_with("visual.") {
+            assert_eq!(diff, 0.0, "{name}: the vision tower changed");
+        } else {
+            assert!(diff > 0.0, "{name}: not trained");
+        }
+    }
+    assert!(!trained.out.join("adapter_config.json").exists(), "a full run writes no adapter");
+    // The run directory loads as a critic and judges as the last validation did.
+    let model = critics::local::LocalModel::load(&trained.out, candle_core::DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(model.max_pixels, 64 * 28 * 28, "the image bound it was trained at");
 }

@@ -381,6 +381,50 @@ impl QwenVl {
 /// weights replaced by `W + (α/r) B A` in the base's dtype and naming — a plain checkpoint that
 /// `local:OUT` and transformers' `from_pretrained` load.
 pub fn merge_into_checkpoint(base_dir: &Path, adapter: &AdapterFiles, out: &Path) -> Result<usize> {
+    let scale = adapter.config.scale();
+    let mut merged = 0;
+    rewrite_checkpoint(base_dir, out, &mut |name, t| match name.strip_suffix(".weight").and_then(|m| adapter.tensors.get(m)) {
+        Some((a, b)) => {
+            merged += 1;
+            let delta = (b.matmul(a)? * scale)?;
+            Ok((t.to_dtype(DType::F32)? + delta)?.to_dtype(t.dtype())?)
+        }
+        None => Ok(t),
+    })?;
+    if merged != adapter.tensors.len() {
+        return Err(LocalError::Config(format!(
+            "{}: {} adapted modules, but {merged} of them found in {}",
+            adapter.dir.display(),
+            adapter.tensors.len(),
+            base_dir.display()
+        )));
+    }
+    Ok(merged)
+}
+
+/// Write `base_dir`'s checkpoint under `out` with the tensors full-parameter training updated in
+/// place of the base's (each in the base's dtype): a full checkpoint `local:OUT` and transformers
+/// load. Returns how many tensors were replaced; every trained tensor must be found.
+pub fn write_trained_checkpoint(base_dir: &Path, trained: &[super::model::TrainableTensor], out: &Path) -> Result<usize> {
+    let by_name: HashMap<&str, &super::model::TrainableTensor> = trained.iter().map(|t| (t.name.as_str(), t)).collect();
+    let mut replaced = 0;
+    rewrite_checkpoint(base_dir, out, &mut |name, t| match by_name.get(name) {
+        Some(tt) => {
+            replaced += 1;
+            Ok(tt.checkpoint_value()?.to_device(&candle_core::Device::Cpu)?.to_dtype(t.dtype())?)
+        }
+        None => Ok(t),
+    })?;
+    if replaced != trained.len() {
+        return Err(LocalError::Config(format!("{}: {} trained tensors, but {replaced} of them found", base_dir.display(), trained.len())));
+    }
+    Ok(replaced)
+}
+
+/// Copy `base_dir`'s checkpoint to `out`: its settings files as they are, and one
+/// `model.safetensors` (renamed into place whole) whose tensors `map(name, tensor)` gives, `name`
+/// in the loader's one naming (`model.layers.*`, whichever prefix the base used).
+fn rewrite_checkpoint(base_dir: &Path, out: &Path, map: &mut dyn FnMut(&str, Tensor) -> Result<Tensor>) -> Result<()> {
     std::fs::create_dir_all(out).map_err(|e| io(out, e))?;
     let mut weights: Vec<PathBuf> = Vec::new();
     for entry in std::fs::read_dir(base_dir).map_err(|e| io(base_dir, e))?.flatten() {
@@ -399,35 +443,17 @@ pub fn merge_into_checkpoint(base_dir: &Path, adapter: &AdapterFiles, out: &Path
     if weights.is_empty() {
         return Err(LocalError::Io(format!("{}: no model*.safetensors", base_dir.display())));
     }
-    let scale = adapter.config.scale();
-    let mut merged = 0;
     let mut all: HashMap<String, Tensor> = HashMap::new();
     for f in &weights {
         for (name, t) in candle_core::safetensors::load(f, &candle_core::Device::Cpu).map_err(|e| io(f, e))? {
-            let module =
-                name.strip_suffix(".weight").map(|m| m.strip_prefix("model.language_model.").map(|r| format!("model.{r}")).unwrap_or_else(|| m.to_string()));
-            let t = match module.as_ref().and_then(|m| adapter.tensors.get(m)) {
-                Some((a, b)) => {
-                    merged += 1;
-                    let delta = (b.matmul(a)? * scale)?;
-                    (t.to_dtype(DType::F32)? + delta)?.to_dtype(t.dtype())?
-                }
-                None => t,
-            };
+            let canonical = name.strip_prefix("model.language_model.").map(|r| format!("model.{r}")).unwrap_or_else(|| name.clone());
+            let t = map(&canonical, t)?;
             all.insert(name, t);
         }
-    }
-    if merged != adapter.tensors.len() {
-        return Err(LocalError::Config(format!(
-            "{}: {} adapted modules, but {merged} of them found in {}",
-            adapter.dir.display(),
-            adapter.tensors.len(),
-            base_dir.display()
-        )));
     }
     let target = out.join("model.safetensors");
     let tmp = out.join("model.safetensors.tmp");
     candle_core::safetensors::save(&all, &tmp).map_err(|e| io(&tmp, e))?;
     std::fs::rename(&tmp, &target).map_err(|e| io(&target, e))?;
-    Ok(merged)
+    Ok(())
 }

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use candle_core::quantized::{GgmlDType, QTensor};
-use candle_core::{DType, Device, Tensor, D};
+use candle_core::{DType, Device, Tensor, Var, D};
 
 use super::config::QwenVlConfig;
 use super::quant::{Embedding, GgufDecoder, QLinear, Quant, QuantSummary};
@@ -89,6 +89,25 @@ impl Weights {
 
     fn norm(&self, name: &str, eps: f64) -> Result<RmsNorm> {
         Ok(RmsNorm { w: self.get(name)?, eps })
+    }
+}
+
+/// A decoder tensor full-parameter training updates ([`QwenVl::trainable_decoder`]).
+#[derive(Debug, Clone)]
+pub struct TrainableTensor {
+    /// Its name in the checkpoint (`model.layers.0.self_attn.q_proj.weight`, `lm_head.weight`).
+    pub name: String,
+    /// The values the model reads: a projection's `W^T` `[in, out]`, anything else as stored.
+    pub var: Var,
+    /// Whether the model holds the checkpoint's tensor transposed (projections).
+    pub transposed: bool,
+}
+
+impl TrainableTensor {
+    /// The tensor as the checkpoint stores it.
+    pub fn checkpoint_value(&self) -> Result<Tensor> {
+        let t = self.var.as_tensor().detach();
+        Ok(if self.transposed { t.t()?.contiguous()? } else { t })
     }
 }
 
@@ -1065,6 +1084,51 @@ impl QwenVl {
         let n_rows = rows.len();
         let picked = x.reshape((seqs.len() * l, hidden))?.index_select(&Tensor::from_vec(rows, n_rows, &self.device)?, 0)?;
         self.text.logits(&picked)
+    }
+
+    /// Make every decoder weight trainable for full-parameter training: the token embedding, each
+    /// layer's norms, projections and biases, the final norm and the LM head become `Var`s the
+    /// model reads in place (an optimizer step updates what the next pass sees). The vision tower
+    /// stays frozen, as under LoRA. Refused for quantized weights, attached adapters and a tied
+    /// head (one matrix read two ways would need its two gradients summed).
+    pub fn trainable_decoder(&mut self) -> Result<Vec<TrainableTensor>> {
+        if self.is_quantized() {
+            return Err(LocalError::Config("quantized weights are for inference: train on the checkpoint's own weights".into()));
+        }
+        if self.config.text.tie_word_embeddings {
+            return Err(LocalError::Config("full-parameter training of a model with a tied LM head is not supported; train LoRA adapters".into()));
+        }
+        fn make(name: String, t: &mut Tensor, transposed: bool, out: &mut Vec<TrainableTensor>) -> Result<()> {
+            let var = Var::from_tensor(t)?;
+            *t = var.as_tensor().clone();
+            out.push(TrainableTensor { name, var, transposed });
+            Ok(())
+        }
+        fn linear(prefix: &str, lin: &mut Linear, out: &mut Vec<TrainableTensor>) -> Result<()> {
+            if lin.lora.is_some() {
+                return Err(LocalError::Config(format!("{prefix}: full-parameter training with LoRA adapters attached")));
+            }
+            let Weight::Dense(w) = &mut lin.w else { return Err(LocalError::Config(format!("{prefix}: not a dense weight"))) };
+            make(format!("{prefix}.weight"), w, true, out)?;
+            if let Some(b) = &mut lin.b {
+                make(format!("{prefix}.bias"), b, false, out)?;
+            }
+            Ok(())
+        }
+        let mut out = Vec::new();
+        let Embedding::Dense(table) = &mut self.text.embed else { return Err(LocalError::Config("the token embedding is not dense".into())) };
+        make("model.embed_tokens.weight".into(), table, false, &mut out)?;
+        for (i, layer) in self.text.layers.iter_mut().enumerate() {
+            let p = format!("model.layers.{i}");
+            make(format!("{p}.input_layernorm.weight"), &mut layer.input_norm.w, false, &mut out)?;
+            make(format!("{p}.post_attention_layernorm.weight"), &mut layer.post_norm.w, false, &mut out)?;
+            for (name, lin) in layer.projections_mut() {
+                linear(&format!("{p}.{name}"), lin, &mut out)?;
+            }
+        }
+        make("model.norm.weight".into(), &mut self.text.norm.w, false, &mut out)?;
+        linear("lm_head", &mut self.text.lm_head, &mut out)?;
+        Ok(out)
     }
 
     /// The decoder's adaptable projections as `(PEFT module path, layer)`, e.g.

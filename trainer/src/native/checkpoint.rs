@@ -1,11 +1,13 @@
-//! What every native training run shares on disk: checkpoints (adapter, optimizer and state as
-//! one directory, renamed into place when whole, so a crash never leaves half of one), the
+//! What every native training run shares on disk: checkpoints (adapter or trained tensors,
+//! optimizer and state as one directory, renamed into place when whole, so a crash never leaves half of one), the
 //! newest complete checkpoint to resume from, and the settings guard that refuses to resume a
 //! run under other settings.
 
 use std::path::{Path, PathBuf};
 
-use critics::local::lora::Adapters;
+use candle_core::{Tensor, Var};
+use critics::local::lora::{AdapterFiles, Adapters};
+use critics::local::model::TrainableTensor;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
@@ -45,14 +47,72 @@ pub(crate) fn latest_checkpoint(out: &Path) -> Option<(u64, PathBuf)> {
     best
 }
 
-/// Save adapter + optimizer + state as one directory, renamed into place when complete.
-pub(crate) fn save_checkpoint(out: &Path, step: u64, adapters: &Adapters, opt: &AdamW, base: &Path, extra: serde_json::Value) -> Result<PathBuf, TrainError> {
+/// What a run trains: LoRA adapters, or (SFT's `full`) the decoder's own weights.
+pub(crate) enum Trainable {
+    /// Adapters on frozen weights.
+    Lora(Adapters),
+    /// The decoder's tensors themselves.
+    Full(Vec<TrainableTensor>),
+}
+
+/// A full-parameter checkpoint's trained tensors, as the model holds them.
+const TRAINED_FILE: &str = "trained.safetensors";
+
+impl Trainable {
+    /// The optimizer's variables.
+    pub(crate) fn vars(&self) -> Vec<Var> {
+        match self {
+            Trainable::Lora(a) => a.vars(),
+            Trainable::Full(t) => t.iter().map(|t| t.var.clone()).collect(),
+        }
+    }
+
+    /// Trainable parameters.
+    pub(crate) fn parameters(&self) -> usize {
+        match self {
+            Trainable::Lora(a) => a.parameters(),
+            Trainable::Full(t) => t.iter().map(|t| t.var.elem_count()).sum(),
+        }
+    }
+
+    /// Write the trained values into a checkpoint directory.
+    fn save_weights(&self, dir: &Path, base: &Path) -> Result<(), TrainError> {
+        match self {
+            Trainable::Lora(a) => Ok(a.save(dir, &base.display().to_string())?),
+            Trainable::Full(t) => {
+                std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+                let map: std::collections::HashMap<String, Tensor> = t.iter().map(|t| (t.name.clone(), t.var.as_tensor().detach())).collect();
+                let path = dir.join(TRAINED_FILE);
+                candle_core::safetensors::save(&map, &path).map_err(|e| io(&path, e))
+            }
+        }
+    }
+
+    /// Restore the trained values from a checkpoint directory (resuming).
+    pub(crate) fn load_weights(&self, dir: &Path) -> Result<(), TrainError> {
+        match self {
+            Trainable::Lora(a) => Ok(a.load_values(&AdapterFiles::read(dir)?)?),
+            Trainable::Full(t) => {
+                let path = dir.join(TRAINED_FILE);
+                let saved = candle_core::safetensors::load(&path, t.first().map_or(&candle_core::Device::Cpu, |t| t.var.device())).map_err(|e| io(&path, e))?;
+                for tt in t {
+                    let v = saved.get(&tt.name).ok_or_else(|| TrainError::Io(format!("{}: no tensor {}", path.display(), tt.name)))?;
+                    tt.var.set(v)?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Save the trained weights + optimizer + state as one directory, renamed into place when complete.
+pub(crate) fn save_checkpoint(out: &Path, step: u64, trained: &Trainable, opt: &AdamW, base: &Path, extra: serde_json::Value) -> Result<PathBuf, TrainError> {
     let target = checkpoint_dir(out, step);
     let tmp = out.join("checkpoints").join(format!(".step-{step:06}.tmp"));
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
     }
-    adapters.save(&tmp, &base.display().to_string())?;
+    trained.save_weights(&tmp, base)?;
     opt.save(&tmp.join("optimizer.safetensors"))?;
     let state = json!({"step": step, "optimizer_steps": opt.steps, "extra": extra});
     std::fs::write(tmp.join("state.json"), format!("{state}\n")).map_err(|e| io(&tmp, e))?;

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use super::algos::{grpo_advantages, kl_penalty, policy_loss, token_mean_part, Clip, KlEstimator};
-use super::checkpoint::{io, latest_checkpoint, save_checkpoint, settings_guard, RunKind};
+use super::checkpoint::{io, latest_checkpoint, save_checkpoint, settings_guard, RunKind, Trainable};
 use super::data::{self, ChatRecord};
 use super::metrics::{MetricsLog, RecordKind};
 use super::optim::{clip_grad_norm, AdamW, AdamWConfig};
@@ -264,7 +264,7 @@ pub fn run_grpo(job: &GrpoJob<'_>) -> Result<GrpoSummary, TrainError> {
     local.min_pixels = cfg.min_pixels;
     local.max_pixels = cfg.max_pixels;
     let lora = LoraConfig { dropout: 0.0, ..cfg.lora.clone() };
-    let adapters = local.model.attach_lora(&lora, Init::Fresh(cfg.seed))?;
+    let adapters = Trainable::Lora(local.model.attach_lora(&lora, Init::Fresh(cfg.seed))?);
     let model = Arc::new(local);
     let prompts: Vec<LabelledPrompt> = data::read_sharegpt(&job.train)?
         .into_iter()
@@ -278,7 +278,7 @@ pub fn run_grpo(job: &GrpoJob<'_>) -> Result<GrpoSummary, TrainError> {
     let mut opt = AdamW::new(vars.clone(), AdamWConfig::default())?;
     let mut start = 0;
     if let Some((step, dir)) = latest_checkpoint(&job.out) {
-        adapters.load_values(&AdapterFiles::read(&dir)?)?;
+        adapters.load_weights(&dir)?;
         opt.load(&dir.join("optimizer.safetensors"))?;
         start = step;
         job.progress.note(&format!("resuming {} from its checkpoint at step {step}", job.out.display()));
@@ -389,7 +389,8 @@ pub fn run_grpo(job: &GrpoJob<'_>) -> Result<GrpoSummary, TrainError> {
         save_checkpoint(&job.out, cfg.steps, &adapters, &opt, &job.model, json!({}))?;
     }
     let model_abs = std::fs::canonicalize(&job.model).map_err(|e| io(&job.model, e))?;
-    adapters.save(&job.out, &model_abs.display().to_string())?;
+    let Trainable::Lora(lora) = &adapters else { return Err(TrainError::Usage("CP-GRPO trains LoRA adapters".into())) };
+    lora.save(&job.out, &model_abs.display().to_string())?;
     model.write_settings(&job.out)?;
     let merged = job.out.join("merged");
     critics::local::lora::merge_into_checkpoint(&job.model, &AdapterFiles::read(&job.out)?, &merged)?;

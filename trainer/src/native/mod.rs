@@ -60,9 +60,12 @@ pub fn token_entropy(logits: &Tensor, temperature: f64) -> Result<Tensor, TrainE
 pub fn accumulate(acc: &mut [Option<Tensor>], vars: &[Var], grads: &candle_core::backprop::GradStore) -> Result<(), TrainError> {
     for (slot, var) in acc.iter_mut().zip(vars) {
         if let Some(g) = grads.get(var.as_tensor()) {
+            // Detached: a gradient computed through trainable weights records the ops that made it,
+            // and kept in the optimizer's moments it would hold every step's graph alive.
+            let g = g.detach();
             *slot = Some(match slot.take() {
                 Some(prev) => (prev + g)?,
-                None => g.clone(),
+                None => g,
             });
         }
     }

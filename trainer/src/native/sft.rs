@@ -1,4 +1,4 @@
-//! LoRA SFT of the local Qwen2.5-VL: the paper's loss (`−log P(rationale, verdict | prompt)`:
+//! SFT of the local Qwen2.5-VL, LoRA or full-parameter (`full`): the paper's loss (`−log P(rationale, verdict | prompt)`:
 //! the answer's tokens trained, the prompt's masked), token-mean over each optimizer step's
 //! samples as transformers' Trainer computes it under gradient accumulation, AdamW with linear
 //! warm-up and cosine decay, global-norm clipping, checkpoints every N steps that a killed run
@@ -11,7 +11,9 @@
 //! - `metrics.jsonl`, `plots/loss.png`;
 //! - when done: the adapter at the top (`adapter_config.json`, `adapter_model.safetensors`,
 //!   `precritic.json` with the image bounds), so `local:OUT` loads it onto its base, and
-//!   `merged/`, the full checkpoint with the adapter folded in (GRPO starts from it).
+//!   `merged/`, the full checkpoint with the adapter folded in (GRPO starts from it); with `full`,
+//!   the trained full checkpoint at the top and in `merged/` (checkpoints hold
+//!   `trained.safetensors` instead of an adapter).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -19,14 +21,14 @@ use std::time::Instant;
 
 use candle_core::{Device, Tensor};
 use critics::local::device::WeightDtype;
-use critics::local::lora::{merge_into_checkpoint, AdapterFiles, Init, LoraConfig};
+use critics::local::lora::{merge_into_checkpoint, write_trained_checkpoint, AdapterFiles, Init, LoraConfig};
 use critics::local::model::{Mode, SeqInput};
 use critics::local::{BatchOptions, LocalModel, Sampling};
 use harness::geometry::{smart_resize, ResizeParams, Size};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use super::checkpoint::{io, latest_checkpoint, save_checkpoint, settings_guard, RunKind};
+use super::checkpoint::{io, latest_checkpoint, save_checkpoint, settings_guard, RunKind, Trainable};
 use super::data::{self, ChatRecord, DataFiles, TokenizedSample};
 use super::metrics::{MetricsLog, RecordKind};
 use super::optim::{clip_grad_norm, cosine_with_warmup, AdamW, AdamWConfig};
@@ -36,8 +38,13 @@ use crate::progress::Progress;
 /// SFT settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SftConfig {
-    /// The adapters: rank, alpha, dropout, target projections.
+    /// The adapters: rank, alpha, dropout, target projections (unused when `full`).
     pub lora: LoraConfig,
+    /// Train every decoder weight (embedding, norms, projections, LM head) instead of LoRA
+    /// adapters; the run directory is then a full checkpoint. For small models: the optimizer
+    /// holds two moments per weight.
+    #[serde(default)]
+    pub full: bool,
     /// Peak learning rate.
     pub learning_rate: f64,
     /// Passes over the training data (the paper: 1).
@@ -82,6 +89,7 @@ impl Default for SftConfig {
     fn default() -> Self {
         SftConfig {
             lora: LoraConfig::default(),
+            full: false,
             learning_rate: 1e-4,
             epochs: 1.0,
             max_steps: 0,
@@ -324,7 +332,8 @@ pub fn run_sft(job: &SftJob<'_>) -> Result<SftSummary, TrainError> {
     let mut local = LocalModel::load(&job.base, dtype, &job.device)?;
     local.min_pixels = cfg.min_pixels;
     local.max_pixels = cfg.max_pixels;
-    let adapters = local.model.attach_lora(&cfg.lora, Init::Fresh(cfg.seed))?;
+    let trained =
+        if cfg.full { Trainable::Full(local.model.trainable_decoder()?) } else { Trainable::Lora(local.model.attach_lora(&cfg.lora, Init::Fresh(cfg.seed))?) };
     let model = Arc::new(local);
     let train = prepare(&model, &job.data.train, cfg.cutoff_len, cfg.max_samples)?;
     if train.samples.is_empty() {
@@ -337,11 +346,11 @@ pub fn run_sft(job: &SftJob<'_>) -> Result<SftSummary, TrainError> {
     let per_step = cfg.micro_batch * cfg.grad_accum;
     let total_steps = if cfg.max_steps > 0 { cfg.max_steps } else { ((train.samples.len() as f64 * cfg.epochs) / per_step as f64).ceil().max(1.0) as u64 };
     let warmup = (total_steps as f64 * cfg.warmup_ratio).ceil() as u64;
-    let vars = adapters.vars();
+    let vars = trained.vars();
     let mut opt = AdamW::new(vars.clone(), AdamWConfig { weight_decay: cfg.weight_decay, ..Default::default() })?;
     let mut start = 0;
     if let Some((step, dir)) = latest_checkpoint(&job.out) {
-        adapters.load_values(&AdapterFiles::read(&dir)?)?;
+        trained.load_weights(&dir)?;
         opt.load(&dir.join("optimizer.safetensors"))?;
         start = step;
         job.progress.note(&format!("resuming {} from its checkpoint at step {step}", job.out.display()));
@@ -415,7 +424,7 @@ pub fn run_sft(job: &SftJob<'_>) -> Result<SftSummary, TrainError> {
             eval(done)?;
         }
         if cfg.save_every > 0 && done % cfg.save_every == 0 && done < total_steps {
-            save_checkpoint(&job.out, done, &adapters, &opt, &job.base, json!({}))?;
+            save_checkpoint(&job.out, done, &trained, &opt, &job.base, json!({}))?;
             if job.crash_after_step == Some(done) {
                 std::process::abort();
             }
@@ -425,14 +434,23 @@ pub fn run_sft(job: &SftJob<'_>) -> Result<SftSummary, TrainError> {
     let seconds = started.elapsed().as_secs_f64();
     // Final artefacts: a checkpoint, the adapter at the top, the merged model, the last eval.
     if start < total_steps {
-        save_checkpoint(&job.out, total_steps, &adapters, &opt, &job.base, json!({}))?;
+        save_checkpoint(&job.out, total_steps, &trained, &opt, &job.base, json!({}))?;
     }
-    let base_abs = std::fs::canonicalize(&job.base).map_err(|e| io(&job.base, e))?;
-    adapters.save(&job.out, &base_abs.display().to_string())?;
-    model.write_settings(&job.out)?;
-    let files = AdapterFiles::read(&job.out)?;
     let merged = job.out.join("merged");
-    merge_into_checkpoint(&job.base, &files, &merged)?;
+    match &trained {
+        Trainable::Lora(adapters) => {
+            let base_abs = std::fs::canonicalize(&job.base).map_err(|e| io(&job.base, e))?;
+            adapters.save(&job.out, &base_abs.display().to_string())?;
+            merge_into_checkpoint(&job.base, &AdapterFiles::read(&job.out)?, &merged)?;
+        }
+        Trainable::Full(tensors) => {
+            // The run directory itself is the trained checkpoint (`local:OUT`), and `merged/`
+            // too, where GRPO and the LoRA runs' readers look for it.
+            write_trained_checkpoint(&job.base, tensors, &job.out)?;
+            write_trained_checkpoint(&job.base, tensors, &merged)?;
+        }
+    }
+    model.write_settings(&job.out)?;
     model.write_settings(&merged)?;
     let last_eval = if start < total_steps || first_eval.is_some() { eval(total_steps)? } else { last_logged_eval(&log)? };
     log.plot(&job.out, "loss", "loss", &[(RecordKind::Train, "loss"), (RecordKind::Eval, "loss")], job.font)?;
@@ -446,7 +464,7 @@ pub fn run_sft(job: &SftJob<'_>) -> Result<SftSummary, TrainError> {
         steps: total_steps,
         resumed_from: start,
         train_samples: train.samples.len(),
-        trainable_parameters: adapters.parameters(),
+        trainable_parameters: trained.parameters(),
         first_eval,
         last_eval,
         tokens_per_second: trained_tokens as f64 / seconds.max(1e-9),
