@@ -256,7 +256,7 @@ pub fn run_loop(options: &LoopOptions, host: &dyn LoopHost) -> Result<LoopReport
         s.seconds += earlier.get(&s.stage).copied().unwrap_or(0.0);
     }
     let html = root.join("index.html");
-    let mut out = LoopReport {
+    let out = LoopReport {
         root: root.clone(),
         stages,
         sft,
@@ -269,11 +269,10 @@ pub fn run_loop(options: &LoopOptions, host: &dyn LoopHost) -> Result<LoopReport
         html: html.clone(),
     };
     plot_checkpoints(&out, root, host.font())?;
-    write_html(&out, &html)?;
+    write_html(&out, &out.html)?;
     let json = serde_json::to_string_pretty(&out).map_err(|e| RecipeError::Host(e.to_string()))?;
     let path = root.join("loop.json");
     harness::rundir::write_file_atomic(&path, format!("{json}\n").as_bytes(), true).map_err(|e| RecipeError::Host(format!("{}: {e}", path.display())))?;
-    out.html = html;
     Ok(out)
 }
 

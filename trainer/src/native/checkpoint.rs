@@ -1,7 +1,7 @@
 //! What every native training run shares on disk: checkpoints (adapter or trained tensors,
-//! optimizer and state as one directory, renamed into place when whole, so a crash never leaves half of one), the
-//! newest complete checkpoint to resume from, and the settings guard that refuses to resume a
-//! run under other settings.
+//! optimizer and state as one directory, renamed into place when whole, so a crash never leaves
+//! half of one), the newest complete checkpoint to resume from, and the settings guard that
+//! refuses to resume a run under other settings.
 
 use std::path::{Path, PathBuf};
 

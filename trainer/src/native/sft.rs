@@ -1,9 +1,9 @@
-//! SFT of the local Qwen2.5-VL, LoRA or full-parameter (`full`): the paper's loss (`−log P(rationale, verdict | prompt)`:
-//! the answer's tokens trained, the prompt's masked), token-mean over each optimizer step's
-//! samples as transformers' Trainer computes it under gradient accumulation, AdamW with linear
-//! warm-up and cosine decay, global-norm clipping, checkpoints every N steps that a killed run
-//! resumes from to the same weights, validation loss and verdict accuracy on the validation split,
-//! and a metrics log with plots.
+//! SFT of the local Qwen2.5-VL, LoRA or full-parameter (`full`): the paper's loss
+//! (`−log P(rationale, verdict | prompt)`: the answer's tokens trained, the prompt's masked),
+//! token-mean over each optimizer step's samples as transformers' Trainer computes it under
+//! gradient accumulation, AdamW with linear warm-up and cosine decay, global-norm clipping,
+//! checkpoints every N steps that a killed run resumes from to the same weights, validation loss
+//! and verdict accuracy on the validation split, and a metrics log with plots.
 //!
 //! Run directory:
 //! - `train.json`: the settings (a resumed run must have the same);
