@@ -5,7 +5,7 @@
 Why not the tiny parity fixture (critics/tests/data/qwen25vl_tiny): its byte-level BPE was trained
 on nine sentences (427 tokens), so one OS-Oracle critic sample — the paper's prompt with its
 action-space block, the task, the history, the candidate, the critique — is ~3 600 tokens, and a
-2-core machine trains ~1 sample in 3.5 s: the default run saw an eighth of its data. This base has
+2-core machine trains one sample in ~0.9 s: the default run saw an eighth of its data. This base has
 a byte-level BPE trained on the critic samples of a `precritic synth` corpus (the paper's prompts
 as precritic renders them, the simulator's vocabulary, the template rationales), so the same sample
 is a few hundred tokens; a decoder twice as wide; HF's own initialisation (std 0.02) rather than
