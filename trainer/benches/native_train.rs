@@ -12,7 +12,9 @@
 //! - quantized weights (`quant=q8_0`, `quant=q4k`): prefill and decode of the tiny model (and of
 //!   the realistic one with `PRECRITIC_BENCH_REALISTIC=1`) against HF f32 and precritic f32.
 //!
-//! `PRECRITIC_BENCH_INFER_ONLY=1` skips the training and batched-generation rows.
+//! `PRECRITIC_BENCH_INFER_ONLY=1` skips the training and batched-generation rows;
+//! `PRECRITIC_BENCH_TRAIN_ONLY=1` runs only the SFT rows; `PRECRITIC_BENCH_REALISTIC_DIR=DIR`
+//! reuses a realistic checkpoint built before (`scripts/bench_native.py build-realistic DIR`).
 //!
 //! `PRECRITIC_HF_PYTHON=/tmp/hf/bin/python cargo bench -p precritic-trainer --bench native_train`
 
@@ -29,6 +31,11 @@ use critics::local::quant::Quant;
 use critics::local::{BatchOptions, LocalModel, Sampling};
 use trainer::native::optim::{clip_grad_norm, AdamW, AdamWConfig};
 use trainer::native::{accumulate, target_logprobs};
+
+// The `precritic` binary's allocator: glibc's returns large blocks to the kernel and faults
+// them back in on the next step (a fifth of a tiny-model SFT step's CPU time was page faults).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -103,8 +110,10 @@ fn sft_tokens_per_s(dir: &Path, i: &Inputs, steps: usize) -> f64 {
 }
 
 fn infer_tokens_per_s(m: &LocalModel, i: &Inputs, new: usize) -> (f64, f64) {
+    // A warm-up prefill, then the timed one into a fresh cache, as HF's is (a second prefill
+    // into the same cache would attend over twice the keys).
+    m.model.prefill(&i.ids, Some(&i.pv), &[i.grid], &mut Cache::default(), false).unwrap();
     let mut cache = Cache::default();
-    m.model.prefill(&i.ids, Some(&i.pv), &[i.grid], &mut cache, false).unwrap();
     let t = Instant::now();
     let mut logits = m.model.prefill(&i.ids, Some(&i.pv), &[i.grid], &mut cache, false).unwrap();
     let prefill = i.ids.len() as f64 / t.elapsed().as_secs_f64();
@@ -148,12 +157,15 @@ fn main() {
     let m = LocalModel::load(&tiny, DType::F32, &Device::Cpu).unwrap();
     let infer_only = std::env::var("PRECRITIC_BENCH_INFER_ONLY").is_ok();
     println!("tiny Qwen2.5-VL (2 layers, hidden 64), f32 and quantized, CPU, one prompt, greedy decoding");
-    let i = inputs(&m, 512);
-    let path = tmp.path().join("inputs-tiny-512.safetensors");
-    write_inputs(&i, &path);
-    inference_rows(&tiny, &i, &path, 64);
+    let train_only = std::env::var("PRECRITIC_BENCH_TRAIN_ONLY").is_ok();
+    if !train_only {
+        let i = inputs(&m, 512);
+        let path = tmp.path().join("inputs-tiny-512.safetensors");
+        write_inputs(&i, &path);
+        inference_rows(&tiny, &i, &path, 64);
+    }
     if infer_only {
-        return realistic(tmp.path(), true);
+        return realistic(tmp.path(), true, false);
     }
     println!();
     println!("tiny Qwen2.5-VL (2 layers, hidden 64), f32, CPU, batch 1, LoRA r 8 on all 7 projections");
@@ -161,9 +173,12 @@ fn main() {
         let i = inputs(&m, len);
         let path = tmp.path().join(format!("inputs-{len}.safetensors"));
         write_inputs(&i, &path);
-        let ours = sft_tokens_per_s(&tiny, &i, 3);
-        let theirs = hf(&["sft", tiny.to_str().unwrap(), path.to_str().unwrap(), "3"]).map(|v| v["hf_sft_tokens_per_s"].as_f64().unwrap());
+        let ours = sft_tokens_per_s(&tiny, &i, 8);
+        let theirs = hf(&["sft", tiny.to_str().unwrap(), path.to_str().unwrap(), "8"]).map(|v| v["hf_sft_tokens_per_s"].as_f64().unwrap());
         ratio(&format!("SFT step, {} tokens", i.ids.len()), ours, theirs);
+    }
+    if train_only {
+        return realistic(tmp.path(), false, true);
     }
 
     println!("\nbatched generation (tiny model, one 1024-token prompt, 32 new tokens per row, greedy)");
@@ -180,25 +195,34 @@ fn main() {
         println!("  batch {rows:>2}: {tps:>8.1} tokens/s ({:.2}x batch 1)", tps / b);
     }
 
-    realistic(tmp.path(), false);
+    realistic(tmp.path(), false, false);
 }
 
-fn realistic(tmp: &Path, infer_only: bool) {
+fn realistic(tmp: &Path, infer_only: bool, train_only: bool) {
     if std::env::var("PRECRITIC_BENCH_REALISTIC").is_ok() {
-        let dir = tmp.join("realistic");
-        let built = hf(&["build-realistic", dir.to_str().unwrap()]).expect("PRECRITIC_BENCH_REALISTIC needs PRECRITIC_HF_PYTHON to build the checkpoint");
-        println!("\nrealistic shape: {} parameters (decoder hidden 896 x 24 layers, 14/2 heads; vision 8 x 1280), f32, CPU", built["parameters"]);
+        // A checkpoint built earlier by `scripts/bench_native.py build-realistic DIR` is reused.
+        let dir = match std::env::var("PRECRITIC_BENCH_REALISTIC_DIR") {
+            Ok(d) => PathBuf::from(d),
+            Err(_) => {
+                let dir = tmp.join("realistic");
+                hf(&["build-realistic", dir.to_str().unwrap()]).expect("PRECRITIC_BENCH_REALISTIC needs PRECRITIC_HF_PYTHON to build the checkpoint");
+                dir
+            }
+        };
+        println!("\nrealistic shape: a random Qwen2.5-VL (decoder hidden 896 x 24 layers, 14/2 heads; vision 8 x 1280), f32, CPU");
         let m = LocalModel::load(&dir, DType::F32, &Device::Cpu).unwrap();
         let i = inputs(&m, 512);
         drop(m);
         let path = tmp.join("inputs-realistic.safetensors");
         write_inputs(&i, &path);
-        inference_rows(&dir, &i, &path, 16);
+        if !train_only {
+            inference_rows(&dir, &i, &path, 16);
+        }
         if infer_only {
             return;
         }
-        let ours = sft_tokens_per_s(&dir, &i, 1);
-        let theirs = hf(&["sft", dir.to_str().unwrap(), path.to_str().unwrap(), "1"]).map(|v| v["hf_sft_tokens_per_s"].as_f64().unwrap());
+        let ours = sft_tokens_per_s(&dir, &i, 2);
+        let theirs = hf(&["sft", dir.to_str().unwrap(), path.to_str().unwrap(), "2"]).map(|v| v["hf_sft_tokens_per_s"].as_f64().unwrap());
         ratio(&format!("SFT step, {} tokens", i.ids.len()), ours, theirs);
     }
 }

@@ -178,6 +178,7 @@ impl Linear {
         let (rows, width) = (dims[..dims.len() - 1].iter().product::<usize>(), dims[dims.len() - 1]);
         let flat = x.reshape((rows, width))?;
         let mut y = match &self.w {
+            Weight::Dense(w) if flat.track_op() && !w.is_variable() && flat.device().is_cpu() && flat.dtype() == DType::F32 => frozen_matmul(&flat, w)?,
             Weight::Dense(w) => flat.matmul(w)?,
             Weight::Quantized(_) if mode.train => {
                 return Err(LocalError::Config("quantized weights are for inference: train on the checkpoint's own weights".into()))
@@ -203,6 +204,40 @@ impl Linear {
         let last = out.len() - 1;
         out[last] = y.dim(1)?;
         Ok(y.reshape(out)?)
+    }
+}
+
+/// `x · w` for a weight no gradient is wanted for (a frozen base weight under LoRA, the LM
+/// head): the same values, but its backward pass computes only `x`'s gradient. candle's matmul
+/// backward also computes the weight's (`xᵀ · grad`, as many flops as the forward product) and
+/// accumulates it into a weight-sized zero tensor — for the 151 936 x 896 LM head alone half a
+/// gigabyte a step — which PEFT, with `requires_grad=False`, never does. (CPU and f32 only.)
+fn frozen_matmul(x: &Tensor, w: &Tensor) -> Result<Tensor> {
+    let product = x.detach().matmul(w)?;
+    Ok(x.apply_op1(FrozenMatmul { w: w.clone(), product: std::sync::Mutex::new(Some(product)) })?)
+}
+
+/// The op of [`frozen_matmul`]: forward, the product already computed (handed over once, so the
+/// graph holds it only as this op's output); backward, `grad · wᵀ`.
+struct FrozenMatmul {
+    w: Tensor,
+    product: std::sync::Mutex<Option<Tensor>>,
+}
+
+impl candle_core::CustomOp1 for FrozenMatmul {
+    fn name(&self) -> &'static str {
+        "precritic-frozen-matmul"
+    }
+
+    fn cpu_fwd(&self, _: &candle_core::CpuStorage, _: &candle_core::Layout) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let product = self.product.lock().map_err(|_| candle_core::Error::Msg("frozen matmul: poisoned".into()))?.take();
+        let Some(product) = product else { candle_core::bail!("frozen matmul: run twice") };
+        let shape = product.shape().clone();
+        Ok((candle_core::CpuStorage::F32(product.flatten_all()?.to_vec1::<f32>()?), shape))
+    }
+
+    fn bwd(&self, _: &Tensor, _: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(grad.matmul(&self.w.t()?)?))
     }
 }
 
@@ -670,8 +705,9 @@ impl Mode {
 enum AttnMask<'a> {
     /// Row `i` of `L` sees keys `0 ..= i + (T − L)`: prefill, extension, training.
     Causal,
-    /// An additive mask `[B or 1, 1, L, T]` (batched decoding over left-padded rows).
-    Additive(&'a Tensor),
+    /// Causal, and batch row `b`'s first `pads[b]` keys are padding it never sees (batched
+    /// decoding over left-padded rows).
+    LeftPadded(&'a [usize]),
 }
 
 /// The additive causal mask `[1, 1, L, T]` of rows that follow `T − L` earlier keys.
@@ -679,6 +715,16 @@ fn causal_mask(l: usize, total: usize, device: &Device) -> Result<Tensor> {
     let offset = total - l;
     let m: Vec<f32> = (0..l).flat_map(|i| (0..total).map(move |j| if j > offset + i { f32::NEG_INFINITY } else { 0.0 })).collect();
     Ok(Tensor::from_vec(m, (1, 1, l, total), device)?)
+}
+
+/// The additive mask `[B, 1, L, T]` of causal rows whose first `pads[b]` keys are padding.
+fn left_padded_mask(pads: &[usize], l: usize, total: usize, device: &Device) -> Result<Tensor> {
+    let offset = total - l;
+    let m: Vec<f32> = pads
+        .iter()
+        .flat_map(|&pad| (0..l).flat_map(move |i| (0..total).map(move |j| if j < pad || j > offset + i { f32::NEG_INFINITY } else { 0.0 })))
+        .collect();
+    Ok(Tensor::from_vec(m, (pads.len(), 1, l, total), device)?)
 }
 
 /// Softmax attention of `q` `[B, heads, L, d]` over `k`, `v` `[B, kv_heads, T, d]` (grouped
@@ -808,7 +854,8 @@ impl Text {
     /// T - L, d]`, updated); the final-normed hidden states `[B, L, hidden]`.
     fn run(&self, mut x: Tensor, cos: &Tensor, sin: &Tensor, mask: AttnMask<'_>, kv: &mut [Option<(Tensor, Tensor)>], mode: Mode) -> Result<Tensor> {
         let (b, l, _) = x.dims3()?;
-        let mut causal: Option<Tensor> = None;
+        // The additive mask of the composed path (not CPU f32), built at the first layer.
+        let mut composed_mask: Option<Tensor> = None;
         let (cos, sin) = (cos.unsqueeze(1)?, sin.unsqueeze(1)?);
         let scale = 1.0 / (self.head_dim as f64).sqrt();
         for (li, layer) in self.layers.iter().enumerate() {
@@ -824,15 +871,17 @@ impl Text {
             };
             kv[li] = Some(if mode.train { (k.clone(), v.clone()) } else { (k.detach(), v.detach()) });
             let a = match mask {
-                AttnMask::Causal if super::attention::supported(&q) => super::attention::causal_attention(&q, &k, &v, scale)?,
-                AttnMask::Causal => {
-                    let total = k.dim(2)?;
-                    if causal.is_none() {
-                        causal = Some(causal_mask(l, total, x.device())?);
+                AttnMask::Causal if super::attention::supported(&q) => super::attention::causal_attention(&q, &k, &v, scale, &[])?,
+                AttnMask::LeftPadded(pads) if super::attention::supported(&q) => super::attention::causal_attention(&q, &k, &v, scale, pads)?,
+                mask => {
+                    if composed_mask.is_none() {
+                        composed_mask = Some(match mask {
+                            AttnMask::Causal => causal_mask(l, k.dim(2)?, x.device())?,
+                            AttnMask::LeftPadded(pads) => left_padded_mask(pads, l, k.dim(2)?, x.device())?,
+                        });
                     }
-                    attention_gqa(&q, &k, &v, scale, causal.as_ref(), mode)?
+                    attention_gqa(&q, &k, &v, scale, composed_mask.as_ref(), mode)?
                 }
-                AttnMask::Additive(m) => attention_gqa(&q, &k, &v, scale, Some(m), mode)?,
             };
             let a = a.transpose(1, 2)?.reshape((b, l, self.heads * self.head_dim))?;
             x = (x + layer.o.forward_mode(&a, mode)?)?;
@@ -874,10 +923,9 @@ impl Text {
         let refs: Vec<&[Vec<i64>]> = positions.iter().map(|p| p.as_slice()).collect();
         let (cos, sin) = self.mrope(&refs, &device)?;
         let total = cache.len + 1;
-        let mask: Vec<f32> = cache.pads.iter().flat_map(|&pad| (0..total).map(move |j| if j < pad { f32::NEG_INFINITY } else { 0.0 })).collect();
-        let mask = Tensor::from_vec(mask, (rows, 1, 1, total), &device)?;
         let mut kv: Vec<Option<(Tensor, Tensor)>> = cache.kv.drain(..).map(Some).collect();
-        let x = self.run(embeds, &cos, &sin, AttnMask::Additive(&mask), &mut kv, mode)?.squeeze(1)?;
+        let pads = cache.pads.clone();
+        let x = self.run(embeds, &cos, &sin, AttnMask::LeftPadded(&pads), &mut kv, mode)?.squeeze(1)?;
         cache.kv = kv.into_iter().flatten().collect();
         cache.len = total;
         cache.next_position.iter_mut().for_each(|p| *p += 1);
