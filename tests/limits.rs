@@ -186,3 +186,99 @@ fn a_spending_cap_cuts_off_running_episodes_and_a_higher_cap_resumes_them() {
     assert_eq!(report["run"]["stops"].as_array().unwrap().len(), 2);
     assert!(spent(&report) > total, "the resumed episodes' calls are counted");
 }
+
+/// A judge that says every episode completed, at `USAGE_TOKENS` a call.
+fn judge_server() -> Server {
+    Server::start(move |r| {
+        assert_eq!(r.path, "/v1/chat/completions");
+        let body = r.json();
+        assert_eq!(body["model"], "fake-judge", "only the outcome critic calls a model");
+        Response::json(
+            200,
+            &json!({"choices": [{"message": {"role": "assistant", "content": "The final screen shows it.\nVerification: Has the task been completed? (Yes/No) Yes"},
+            "finish_reason": "stop"}], "usage": {"prompt_tokens": USAGE_TOKENS.0, "completion_tokens": USAGE_TOKENS.1}}),
+        )
+    })
+}
+
+/// Each judged episode of an outcomes file, with how many lines judged it.
+fn judged_episodes(dir: &std::path::Path) -> BTreeMap<String, usize> {
+    let mut out = BTreeMap::new();
+    let Ok(entries) = std::fs::read_dir(dir.join("outcomes")) else { return out };
+    for path in entries.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "jsonl")) {
+        for line in std::fs::read_to_string(&path).unwrap().lines() {
+            let rec: Value = serde_json::from_str(line).unwrap();
+            assert!(rec["error"].is_null(), "{rec}");
+            *out.entry(format!("{}#{}", rec["cell"], rec["try"])).or_default() += 1;
+        }
+    }
+    out
+}
+
+#[test]
+fn outcome_judgements_count_against_the_spending_cap_and_a_higher_cap_judges_the_rest() {
+    let server = judge_server();
+    let sb = Sandbox::new();
+    let (input_per_mtok, output_per_mtok) = (2.0, 8.0);
+    std::fs::write(sb.path("precritic.toml"), format!("[prices.\"fake-judge\"]\ninput_per_mtok = {input_per_mtok}\noutput_per_mtok = {output_per_mtok}\n"))
+        .unwrap();
+    let per_call = (USAGE_TOKENS.0 as f64 * input_per_mtok + USAGE_TOKENS.1 as f64 * output_per_mtok) / 1e6;
+    let cap = 5.5 * per_call;
+    let cap_text = format!("{cap}");
+    let judge = format!("openai:fake-judge@{}(key_env=PRECRITIC_TEST_KEY)", server.url("/v1"));
+    // The episodes cost nothing (the scripted agent, no critic): every cent is the judge's. With
+    // `-j 1` the judging pass runs 4 judgements at once.
+    let with = |seeds: &str, cap: &str| {
+        let args = ["run", "--critics", "none", "--tasks", "contacts.*,settings.*", "--seeds", seeds, "-j", "1", "--no-cache", "-q", "--run-dir", "run"];
+        let mut args = args.to_vec();
+        args.extend(["--outcome-critic", &judge, "--max-cost", cap]);
+        sb.command(&args).env("PRECRITIC_TEST_KEY", KEY).output().unwrap()
+    };
+    let finished = |events: &[Value]| events.iter().filter(|e| e["event"] == "cell_end" && e["status"] == "finished").count();
+
+    let first = with("2", &cap_text);
+    let stderr = String::from_utf8_lossy(&first.stderr).into_owned();
+    assert_eq!(first.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("while `") && stderr.contains("reaching --max-cost"), "{stderr}");
+    let events = journal(&sb.path("run"));
+    let episodes = finished(&events);
+    assert!(episodes > 10, "every episode ran first ({episodes})");
+    let stops: Vec<&Value> = events.iter().filter(|e| e["event"] == "run_stopped").collect();
+    assert_eq!(stops.len(), 1, "{stops:?}");
+    assert_eq!((&stops[0]["reason"], &stops[0]["cut_in_flight"]), (&json!("cost"), &json!(false)), "{}", stops[0]);
+    assert!(stops[0]["outcome_critic"].as_str().is_some_and(|c| c.starts_with("openai:fake-judge")), "{}", stops[0]);
+    // The judgement that reached the cap was the 6th; at most the 3 others running finished.
+    let judged = judged_episodes(&sb.path("run"));
+    assert!((6..=9).contains(&judged.len()), "{} judged: {judged:?}", judged.len());
+    assert_eq!(server.hits(), judged.len(), "a call for each judgement, none after the stop");
+    let report = read_json(&sb.path("run/report.json"));
+    let summary = &report["outcomes"][0];
+    assert_eq!(summary["stopped"]["reason"], "cost", "{summary}");
+    assert_eq!(summary["unjudged"].as_u64(), Some((episodes - judged.len()) as u64), "{summary}");
+    assert!((summary["usage"]["cost_usd"].as_f64().unwrap() - judged.len() as f64 * per_call).abs() < 1e-9, "{summary}");
+    let md = std::fs::read_to_string(sb.path("run/report.md")).unwrap();
+    assert!(md.contains("while the outcome critic") && md.contains("not judged yet"), "{md}");
+
+    // More seeds at the same cap: the judge's spend counts, so no new episode starts and nothing
+    // is called.
+    let hits = server.hits();
+    let again = with("3", &cap_text);
+    assert_eq!(again.status.code(), Some(3), "{}", String::from_utf8_lossy(&again.stderr));
+    assert_eq!(server.hits(), hits, "no call past the cap");
+    let after = journal(&sb.path("run"));
+    assert_eq!(after.iter().filter(|e| e["event"] == "cell_start").count(), events.iter().filter(|e| e["event"] == "cell_start").count(), "nothing started");
+
+    // A higher cap: the new seed's episodes run and every finished episode is judged exactly once.
+    let third = with("3", "100");
+    assert_eq!(third.status.code(), Some(0), "{}", String::from_utf8_lossy(&third.stderr));
+    let events = journal(&sb.path("run"));
+    let episodes = finished(&events);
+    let judged = judged_episodes(&sb.path("run"));
+    assert_eq!(judged.len(), episodes, "every finished episode judged");
+    assert!(judged.values().all(|&n| n == 1), "each once: {judged:?}");
+    assert_eq!(server.hits(), episodes);
+    let report = read_json(&sb.path("run/report.json"));
+    assert!(report["outcomes"][0]["stopped"].is_null(), "{}", report["outcomes"][0]);
+    assert_eq!(report["outcomes"][0]["judged"].as_u64(), Some(episodes as u64));
+    assert!(server.violations().is_empty(), "{:?}", server.violations());
+}

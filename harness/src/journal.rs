@@ -186,6 +186,11 @@ pub enum Event {
         in_flight: usize,
         /// Whether those tries were cut off (a spending cap) or left to finish (an error rate).
         cut_in_flight: bool,
+        /// Set when the stop came in an outcome critic's judging pass (`run --outcome-critic`),
+        /// after the episodes: that critic, whose running judgements were left to finish and
+        /// whose unjudged episodes a re-run judges.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        outcome_critic: Option<String>,
     },
 }
 
@@ -204,9 +209,11 @@ pub enum RunStop {
         /// Ended episodes needed before the rate is judged.
         min_episodes: usize,
     },
-    /// Everything the run directory's tries spent reached `--max-cost`.
+    /// Everything the run directory spent reached `--max-cost`: its tries' agent and critic calls
+    /// and its outcome critics' judgements.
     Cost {
-        /// US dollars spent by every try in the journal when the stop came.
+        /// US dollars spent, by every try in the journal and every outcome judgement, when the
+        /// stop came.
         spent_usd: f64,
         /// The limit.
         max_cost_usd: f64,

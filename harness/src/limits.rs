@@ -10,9 +10,11 @@
 //!   whose environment failed.
 //! - `max_error_rate` stops *scheduling* once enough episodes of this invocation ended and the
 //!   share that errored passed the limit; running episodes finish.
-//! - `max_cost_usd` stops once everything the run directory's tries spent (earlier invocations
-//!   included: money spent is spent) reaches the cap, and cuts off the running tries at their next
-//!   step; cut tries have no `cell_end`, so a re-run (with the cap raised) resumes them.
+//! - `max_cost_usd` stops once everything the run directory spent (its tries' calls and its
+//!   outcome judgements, earlier invocations included: money spent is spent) reaches the cap, and
+//!   cuts off the running tries at their next step; cut tries have no `cell_end`, so a re-run
+//!   (with the cap raised) resumes them. The outcome critics' pass ([`crate::outcome::judge_run`])
+//!   watches the same cap after the episodes, letting its running judgements finish.
 //!
 //! Each stop is one `run_stopped` journal line; the report lists them. The error rate judges this
 //! invocation only, so a resumed run gets a fresh look after the cause is fixed.

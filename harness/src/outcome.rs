@@ -12,11 +12,15 @@
 //! [`judge_run`] judges every finished episode of a run directory into
 //! `RUN_DIR/outcomes/<critic>.jsonl` (append-only, resumable: a killed pass continues where it
 //! stopped; a failed call is retried by the next pass) and writes
-//! `RUN_DIR/outcomes/<critic>.summary.json`, which the run report shows.
+//! `RUN_DIR/outcomes/<critic>.summary.json`, which the run report shows. Judgements count against
+//! the run's `--max-cost` with its episodes' calls: a pass stops starting judgements once the run
+//! directory's spend reaches the cap, lets the running ones finish, and records the stop in the
+//! journal; a re-run with a higher cap judges the rest.
 
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 
 use async_trait::async_trait;
 use serde::{Deserialize, Serialize};
@@ -26,7 +30,9 @@ use tokio::task::JoinSet;
 use crate::action::Action;
 use crate::component::{CallFault, ComponentError, ComponentInfo, TaskInfo};
 use crate::error::Error;
+use crate::journal::{Event, Journal, RunStop};
 use crate::jsonl::AppendLog;
+use crate::limits::{Monitor, RunLimits};
 use crate::observation::{Platform, Screenshot};
 use crate::pass::PassObserver;
 use crate::record::Usage;
@@ -157,6 +163,9 @@ pub struct OutcomeOptions {
     pub jobs: usize,
     /// fsync each line.
     pub sync: bool,
+    /// Stop starting judgements once the run directory's spend (its tries' calls and every
+    /// outcome judgement) reaches this many US dollars (`run --max-cost`).
+    pub max_cost_usd: Option<f64>,
 }
 
 /// What an outcome critic said of a run.
@@ -184,6 +193,12 @@ pub struct OutcomeSummary {
     pub usage: Usage,
     /// The judgements file.
     pub output: PathBuf,
+    /// Why the pass that wrote this summary stopped before judging every episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stopped: Option<RunStop>,
+    /// Finished episodes that pass left unjudged (a re-run judges them).
+    #[serde(default)]
+    pub unjudged: u64,
 }
 
 /// `RUN_DIR/outcomes/<critic>.jsonl`.
@@ -191,7 +206,19 @@ pub fn outcomes_path(dir: &Path, critic: &str) -> PathBuf {
     dir.join("outcomes").join(format!("{}.jsonl", crate::spec::slug(critic)))
 }
 
-/// Judge every finished episode of `dir` with `critic` that it has not judged yet.
+/// US dollars every outcome judgement recorded in `dir` cost, every critic's.
+pub fn spent_usd(dir: &Path) -> Result<f64, Error> {
+    let folder = dir.join("outcomes");
+    let Ok(entries) = std::fs::read_dir(&folder) else { return Ok(0.0) };
+    let mut total = 0.0;
+    for path in entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "jsonl")) {
+        total += read_records(&path)?.iter().filter_map(|r| r.judgement.as_ref()).map(|j| j.usage.cost_usd).sum::<f64>();
+    }
+    Ok(total)
+}
+
+/// Judge every finished episode of `dir` with `critic` that it has not judged yet, until the
+/// run directory's spend reaches `opts.max_cost_usd`.
 pub async fn judge_run(
     dir: Arc<RunDir>,
     manifest: &Manifest,
@@ -210,24 +237,59 @@ pub async fn judge_run(
         (0..episodes.len()).filter(|&i| !done.contains(&EpisodeKey { cell: episodes[i].cell.clone(), try_no: episodes[i].try_no })).collect();
     observer.planned(work.len() + done.len(), done.len());
 
+    let limits = RunLimits { max_cost_usd: opts.max_cost_usd, ..RunLimits::default() };
+    let spent_before = if opts.max_cost_usd.is_some() { crate::runner::spent_by_tries(&events) + spent_usd(dir.root())? } else { 0.0 };
+    drop(events);
+    let monitor = Arc::new(Monitor::new(limits, spent_before));
+    // When the cap was reached and how many judgements were running then (the stop's line is
+    // written once they have finished).
+    let stop_seen: Arc<Mutex<Option<(String, usize)>>> = Arc::new(Mutex::new(None));
+    let note_stop = |stop_seen: &Mutex<Option<(String, usize)>>, in_flight: usize| {
+        *stop_seen.lock().unwrap_or_else(|p| p.into_inner()) = Some((chrono::Utc::now().to_rfc3339(), in_flight));
+    };
+    if monitor.check_spend().is_some() {
+        note_stop(&stop_seen, 0);
+    }
+    let unjudged = Arc::new(AtomicU64::new(0));
+
     let episodes = Arc::new(episodes);
     let log = Arc::new(log);
     let permits = Arc::new(Semaphore::new(opts.jobs.max(1)));
     let mut tasks: JoinSet<Result<(), Error>> = JoinSet::new();
     for i in work {
         let (episodes, log, dir, permits, critic, observer) = (episodes.clone(), log.clone(), dir.clone(), permits.clone(), critic.clone(), observer.clone());
+        let (monitor, stop_seen, unjudged) = (monitor.clone(), stop_seen.clone(), unjudged.clone());
         tasks.spawn(async move {
             let Ok(_permit) = permits.acquire_owned().await else { return Ok(()) };
-            let record = judge_episode(&dir, &episodes[i], critic.as_ref(), renderers).await?;
+            if monitor.stopped().is_some() {
+                unjudged.fetch_add(1, Ordering::SeqCst);
+                return Ok(());
+            }
+            monitor.enter();
+            let judged = judge_episode(&dir, &episodes[i], critic.as_ref(), renderers).await;
+            monitor.leave();
+            let record = judged?;
             log.append(&record, true)?;
             observer.judged();
+            if monitor.add_spend(record.judgement.as_ref().map_or(0.0, |j| j.usage.cost_usd)).is_some() {
+                note_stop(&stop_seen, monitor.in_flight());
+            }
             Ok(())
         });
     }
     crate::pass::drain(tasks, &permits, "an outcome judgement").await?;
     drop(log);
+    let stopped = monitor.stopped();
+    let seen = stop_seen.lock().unwrap_or_else(|p| p.into_inner()).take();
+    if let (Some(stop), Some((time, in_flight))) = (&stopped, seen) {
+        tracing::warn!("stopping the outcome critic {}: {stop}; {in_flight} running judgement(s) were left to finish", info.spec);
+        let (journal, _) = Journal::open(&dir.journal_path(), opts.sync)?;
+        journal.append(&Event::RunStopped { time, stop: stop.clone(), in_flight, cut_in_flight: false, outcome_critic: Some(info.spec.clone()) })?;
+    }
     let records = read_records(&out_path)?;
-    let summary = summarise(&info.spec, &records, out_path.clone());
+    let mut summary = summarise(&info.spec, &records, out_path.clone());
+    summary.stopped = stopped;
+    summary.unjudged = unjudged.load(Ordering::SeqCst);
     let text = serde_json::to_vec_pretty(&summary).map_err(|e| Error::Serialize(e.to_string()))?;
     dir.write_atomic(&out_path.with_extension("summary.json"), &text)?;
     Ok(summary)
@@ -348,6 +410,8 @@ pub fn summarise(critic: &str, records: &[OutcomeRecord], output: PathBuf) -> Ou
         against_scores: (confusion.total() > 0).then(|| AbstainingMetrics::of(confusion)),
         usage,
         output,
+        stopped: None,
+        unjudged: 0,
     }
 }
 
@@ -371,7 +435,14 @@ pub fn render_summary(s: &OutcomeSummary) -> String {
     let pct = |x: f64| format!("{:.1}%", x * 100.0);
     let iv = |i: &Interval| format!("[{:.1}, {:.1}]", i.lo * 100.0, i.hi * 100.0);
     let mut out = String::new();
-    let _ = writeln!(out, "outcome critic `{}`: {} episodes judged ({} failed, {} unreadable answers)", s.critic, s.judged, s.failed, s.unreadable);
+    let _ = writeln!(
+        out,
+        "outcome critic `{}`: {} episodes judged ({} failed, {} unreadable answers) · {} call(s), ${:.4}",
+        s.critic, s.judged, s.failed, s.unreadable, s.usage.calls, s.usage.cost_usd
+    );
+    if let Some(stop) = &s.stopped {
+        let _ = writeln!(out, "  stopped: {stop}; {} finished episode(s) not judged yet (a re-run with a higher --max-cost judges them)", s.unjudged);
+    }
     if s.unscored > 0 {
         let _ = writeln!(
             out,

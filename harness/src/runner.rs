@@ -279,15 +279,8 @@ pub async fn execute(
     dir.set_sync(plan.durability != Durability::Off);
     let (journal, contents) = Journal::open_with(&dir.journal_path(), plan.durability)?;
     let states = CellStates::from_events(&contents.events);
-    let spent_before: f64 = contents
-        .events
-        .iter()
-        .filter_map(|e| match e {
-            Event::Attempt { attempt, .. } => Some(RoleUsage::of_attempt(attempt)),
-            _ => None,
-        })
-        .map(|u| u.agent.cost_usd + u.critic.cost_usd)
-        .sum();
+    // Money spent is spent: earlier invocations' calls and outcome judgements count against the cap.
+    let spent_before = spent_by_tries(&contents.events) + crate::outcome::spent_usd(dir.root())?;
     drop(contents.events);
 
     let cells = plan.cells();
@@ -401,6 +394,18 @@ impl Drop for RunningCell {
     }
 }
 
+/// US dollars the agent and critic calls of every try in `events` cost.
+pub(crate) fn spent_by_tries(events: &[Event]) -> f64 {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Attempt { attempt, .. } => Some(RoleUsage::of_attempt(attempt)),
+            _ => None,
+        })
+        .map(|u| u.agent.cost_usd + u.critic.cost_usd)
+        .sum()
+}
+
 fn record_stop(journal: &Journal, monitor: &Monitor, stop: RunStop) -> Result<(), Error> {
     // No try starts between the stop and its line (see `run_try`).
     let _gate = monitor.start_gate();
@@ -410,7 +415,7 @@ fn record_stop(journal: &Journal, monitor: &Monitor, stop: RunStop) -> Result<()
         "stopping the run: {stop}; {}",
         if cut_in_flight { format!("cutting off the {in_flight} running episode(s)") } else { format!("letting the {in_flight} running episode(s) finish") }
     );
-    journal.append(&Event::RunStopped { time: chrono::Utc::now().to_rfc3339(), stop, in_flight, cut_in_flight })
+    journal.append(&Event::RunStopped { time: chrono::Utc::now().to_rfc3339(), stop, in_flight, cut_in_flight, outcome_critic: None })
 }
 
 /// What every cell of a run shares.

@@ -306,7 +306,7 @@ fn filter_runs(plan: &FilterPlan<'_>, quiet: bool) -> Result<Report> {
         let jobs = plan.jobs.unwrap_or(8 * cores());
         for run in &plan.runs {
             let (dir, manifest) = RunDir::open(run)?;
-            super::run::judge_outcomes(&Arc::new(dir), &manifest, std::slice::from_ref(&critic), jobs, quiet)?;
+            super::run::judge_outcomes(&Arc::new(dir), &manifest, std::slice::from_ref(&critic), jobs, None, quiet)?;
         }
         outcome_spec = Some(critic.info().spec);
     }

@@ -153,9 +153,10 @@ pub(crate) struct LimitArgs {
     /// Ended episodes needed before --max-error-rate is judged.
     #[arg(long, value_name = "N", default_value_t = harness::limits::DEFAULT_ERROR_RATE_MIN_EPISODES)]
     pub error_rate_min_episodes: usize,
-    /// Stop when everything the run directory's tries spent (by the price table) reaches this
-    /// many US dollars: nothing new is scheduled and running episodes are cut off at their next
-    /// model call or step (they resume when the command is re-run with a higher cap).
+    /// Stop when everything the run directory spent (its tries' calls and its outcome critics'
+    /// judgements, by the price table) reaches this many US dollars: nothing new is scheduled,
+    /// running episodes are cut off at their next model call or step (they resume when the
+    /// command is re-run with a higher cap), running judgements finish.
     #[arg(long, value_name = "USD")]
     pub max_cost: Option<f64>,
 }
@@ -344,7 +345,9 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome
 
     let (_, manifest) = RunDir::open(dir.root())?;
     let jobs = plan.jobs.max(1) * 4;
-    judge_outcomes(&dir, &manifest, outcome_critics, jobs, quiet)?;
+    // A run stopped at its spending cap judges nothing more until a re-run raises it.
+    let at_cap = matches!(outcome.stopped, Some(harness::journal::RunStop::Cost { .. }));
+    let judging_stop = if at_cap { None } else { judge_outcomes(&dir, &manifest, outcome_critics, jobs, plan.limits.max_cost_usd, quiet)?.stop };
     let report = harness::report::load(&dir, &manifest)?;
     harness::report::write(&dir, &report)?;
     // The viewer without rendering (scenes render on demand: `report --html` or `--serve`).
@@ -353,27 +356,40 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome
         Some(hook) => hook(&dir, &manifest, &report)?,
         None => Vec::new(),
     };
-    Ok(Executed { dir, report, outcome, viewer, extras })
+    Ok(Executed { dir, report, outcome, judging_stop, viewer, extras })
+}
+
+/// What the outcome critics' passes did.
+pub(crate) struct Judged {
+    pub(crate) summaries: Vec<OutcomeSummary>,
+    /// Where `--max-cost` stopped them: the critic's summary (with the stop and what it left
+    /// unjudged); the critics after it did not run.
+    pub(crate) stop: Option<OutcomeSummary>,
 }
 
 /// Judge every finished episode of `dir` with each outcome critic (resuming what an earlier pass
-/// judged); a judgement whose call failed after its retries fails the command, and the next
-/// invocation retries it.
+/// judged) until the run directory's spend reaches `max_cost_usd`; a judgement whose call failed
+/// after its retries fails the command, and the next invocation retries it.
 pub(crate) fn judge_outcomes(
     dir: &Arc<RunDir>,
     manifest: &Manifest,
     critics: &[Arc<dyn OutcomeCritic>],
     jobs: usize,
+    max_cost_usd: Option<f64>,
     quiet: bool,
-) -> Result<Vec<OutcomeSummary>> {
+) -> Result<Judged> {
     let runtime = crate::runtime::get()?;
-    let mut out = Vec::new();
+    let mut out = Judged { summaries: Vec::new(), stop: None };
     for critic in critics {
         let bar = Arc::new(super::bench::Bar::new(quiet, "episodes judged"));
-        let opts = OutcomeOptions { jobs, sync: true };
+        let opts = OutcomeOptions { jobs, sync: true, max_cost_usd };
         let summary = runtime.block_on(harness::outcome::judge_run(dir.clone(), manifest, critic.clone(), envs::scene_renderer, &opts, bar.clone()));
         bar.0.finish_and_clear();
         let summary = summary?;
+        if summary.stopped.is_some() {
+            out.stop = Some(summary);
+            return Ok(out);
+        }
         if summary.failed > 0 {
             bail!(
                 "{}: {} outcome judgement(s) by {} failed after retries; re-running the same command retries them",
@@ -382,7 +398,7 @@ pub(crate) fn judge_outcomes(
                 summary.critic
             );
         }
-        out.push(summary);
+        out.summaries.push(summary);
     }
     Ok(out)
 }
@@ -392,12 +408,14 @@ pub(crate) struct Executed {
     pub(crate) dir: Arc<RunDir>,
     pub(crate) report: harness::report::Report,
     outcome: harness::runner::RunOutcome,
+    /// The outcome critic's pass `--max-cost` stopped, if one was.
+    judging_stop: Option<OutcomeSummary>,
     viewer: harness::viewer::ViewerSummary,
     extras: Vec<String>,
 }
 
 pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
-    let Executed { dir, report, outcome, viewer, extras } = execute_run(&args, quiet)?;
+    let Executed { dir, report, outcome, judging_stop, viewer, extras } = execute_run(&args, quiet)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -435,6 +453,15 @@ pub(crate) fn run(args: RunArgs, quiet: bool) -> Result<ExitCode> {
             if matches!(stop, harness::journal::RunStop::Cost { .. }) { " with a higher --max-cost" } else { "" }
         );
         return Ok(ExitCode::from(3));
+    }
+    if let Some(judged) = &judging_stop {
+        if let Some(stop) = &judged.stopped {
+            eprintln!(
+                "the run stopped at a limit while `{}` judged its episodes: {stop}; {} episode(s) not judged yet (re-running the same command with a higher --max-cost judges them)",
+                judged.critic, judged.unjudged
+            );
+            return Ok(ExitCode::from(3));
+        }
     }
     let errored_now = report.run.errored;
     if errored_now > 0 {

@@ -102,6 +102,10 @@ pub struct StopRecord {
     pub in_flight: usize,
     /// Whether they were cut off (and resume on the next invocation) or left to finish.
     pub cut_in_flight: bool,
+    /// The outcome critic whose judging pass the stop came in (then `in_flight` counts its
+    /// running judgements); `None` for a stop among the episodes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outcome_critic: Option<String>,
 }
 
 /// The paired comparison of a group with its baseline.
@@ -369,13 +373,14 @@ pub fn build(manifest: &Manifest, events: &[Event]) -> Report {
     let mut stops = Vec::new();
     for ev in events {
         let Some((cell, try_no)) = ev.cell_try() else {
-            if let Event::RunStopped { time, stop, in_flight, cut_in_flight } = ev {
+            if let Event::RunStopped { time, stop, in_flight, cut_in_flight, outcome_critic } = ev {
                 stops.push(StopRecord {
                     time: time.clone(),
                     reason: stop.to_string(),
                     stop: stop.clone(),
                     in_flight: *in_flight,
                     cut_in_flight: *cut_in_flight,
+                    outcome_critic: outcome_critic.clone(),
                 });
             }
             continue;

@@ -102,6 +102,14 @@ pub fn summary_table(report: &Report) -> String {
 
 /// One stop at a limit, in a sentence.
 pub fn render_stop(stop: &super::StopRecord) -> String {
+    if let Some(judge) = &stop.outcome_critic {
+        return format!(
+            "**Stopped at a limit** ({}): {}, while the outcome critic `{judge}` judged the finished episodes; {} judgement(s) were \
+             running and were left to finish, the rest were not started. Re-running the same command with a higher --max-cost \
+             judges them.",
+            stop.time, stop.reason, stop.in_flight
+        );
+    }
     format!(
         "**Stopped at a limit** ({}): {}; {} episode(s) were running and {}. Re-running the same command{} resumes the run.",
         stop.time,
