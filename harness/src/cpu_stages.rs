@@ -14,7 +14,7 @@ use serde::Serialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stage {
-    /// PNG/JPEG bytes to pixels.
+    /// PNG/JPEG bytes (or AndroidWorld's pixel lists) to pixels.
     ScreenshotDecode,
     /// Lanczos resampling to a model's bounds.
     ScreenshotResize,

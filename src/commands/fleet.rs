@@ -1,8 +1,10 @@
-//! `precritic perf fleet`: one coordinator driving N concurrent OSWorld episodes (UI-TARS-1.5 as
-//! the agent, an OS-Oracle endpoint as the critic) against loopback servers that speak the real
-//! wire formats — `envs::osworld::loopback` for the VMs, `harness::model::loopback` for the
-//! models — run in a child process (`perf fleet-serve`) so that their CPU is not the
-//! coordinator's. The measuring is `harness::fleet`'s; this file wires and prints.
+//! `precritic perf fleet`: one coordinator driving N concurrent OSWorld or AndroidWorld episodes
+//! (UI-TARS-1.5 as the agent, an OS-Oracle endpoint as the critic) against loopback servers that
+//! speak the real wire formats — `envs::osworld::loopback` for the VMs (1920x1080 PNGs),
+//! `envs::androidworld::loopback` for the phones (1080x2400 frames as nested pixel lists),
+//! `harness::model::loopback` for the models — run in a child process (`perf fleet-serve`) so
+//! that their CPU is not the coordinator's. The measuring is `harness::fleet`'s; this file wires
+//! and prints.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{ExitCode, Stdio};
@@ -10,7 +12,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use harness::fleet::{bytes_under, sample_process, summarise, FleetRow, StepProbe};
 use harness::journal::Durability;
 use harness::model::loopback::{LoopbackModels, AGENT_MODEL, CRITIC_MODEL};
@@ -21,9 +23,37 @@ use serde::Serialize;
 
 use crate::registry;
 
+/// Which environment's servers the loopback fleet stands in for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum FleetEnv {
+    /// OSWorld's VM server: 1920x1080 desktop PNGs.
+    Osworld,
+    /// AndroidWorld's server: 1080x2400 phone frames as nested pixel lists (~30 MB of JSON each).
+    Androidworld,
+}
+
+impl FleetEnv {
+    fn name(self) -> &'static str {
+        match self {
+            FleetEnv::Osworld => "osworld",
+            FleetEnv::Androidworld => "androidworld",
+        }
+    }
+
+    fn screen(self) -> (u32, u32) {
+        match self {
+            FleetEnv::Osworld => DESKTOP_SCREEN,
+            FleetEnv::Androidworld => PHONE_SCREEN,
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 pub(crate) struct FleetArgs {
-    /// Concurrency levels, comma-separated (one loopback VM per episode).
+    /// The environment whose servers the loopback fleet speaks for.
+    #[arg(long, value_enum, default_value = "osworld")]
+    pub env: FleetEnv,
+    /// Concurrency levels, comma-separated (one loopback VM or phone per episode).
     #[arg(long, default_value = "64,256,1024")]
     pub concurrent: String,
     /// Seconds each level runs; steps/s, CPU and memory are read over its last two thirds.
@@ -38,13 +68,13 @@ pub(crate) struct FleetArgs {
     /// Seconds per critic answer.
     #[arg(long, default_value_t = 6.0)]
     pub critic_latency: f64,
-    /// Seconds per executed action (`POST /execute`).
+    /// Seconds per executed action (`POST /execute`, `POST /execute_action`).
     #[arg(long, default_value_t = 1.0)]
     pub action_latency: f64,
     /// Seconds per screenshot (one in 50 is five times slower).
     #[arg(long, default_value_t = 0.3)]
     pub screenshot_latency: f64,
-    /// Seconds of OSWorld's settle wait after each action (`--sleep-after-action`).
+    /// Seconds of the settle wait after each action (`--sleep-after-action`; OSWorld's by default).
     #[arg(long, default_value_t = 5.0)]
     pub settle: f64,
     /// Print JSON.
@@ -54,6 +84,11 @@ pub(crate) struct FleetArgs {
 
 #[derive(Debug, Args)]
 pub(crate) struct ServeArgs {
+    #[arg(long, value_enum)]
+    pub env: FleetEnv,
+    /// Task instances the loopback AndroidWorld suite lists.
+    #[arg(long, default_value_t = 1)]
+    pub tasks: u32,
     #[arg(long)]
     pub agent_latency: f64,
     #[arg(long)]
@@ -64,24 +99,42 @@ pub(crate) struct ServeArgs {
     pub screenshot_latency: f64,
 }
 
-const SCREEN: (u32, u32) = (1920, 1080);
+const DESKTOP_SCREEN: (u32, u32) = (1920, 1080);
+const PHONE_SCREEN: (u32, u32) = (1080, 2400);
 const SLOW_EVERY: u64 = 50;
 const SLOW_FACTOR: f64 = 5.0;
 
 /// The child: both loopback servers on one port until its stdin closes (the parent ended).
 pub(crate) fn serve(args: ServeArgs) -> Result<ExitCode> {
     let secs = |s: f64| Duration::try_from_secs_f64(s).context("latencies must be non-negative seconds");
-    let models = LoopbackModels { agent_latency: secs(args.agent_latency)?, critic_latency: secs(args.critic_latency)?, jitter: 0.3, screen: SCREEN };
-    let vms = envs::osworld::loopback::LoopbackVms {
-        screen: SCREEN,
-        screenshot_latency: secs(args.screenshot_latency)?,
-        execute_latency: secs(args.action_latency)?,
-        slow_screenshot_every: SLOW_EVERY,
-        slow_factor: SLOW_FACTOR,
-        ..Default::default()
+    let screen = args.env.screen();
+    let models = LoopbackModels { agent_latency: secs(args.agent_latency)?, critic_latency: secs(args.critic_latency)?, jitter: 0.3, screen };
+    let env_router = match args.env {
+        FleetEnv::Osworld => {
+            let vms = envs::osworld::loopback::LoopbackVms {
+                screen,
+                screenshot_latency: secs(args.screenshot_latency)?,
+                execute_latency: secs(args.action_latency)?,
+                slow_screenshot_every: SLOW_EVERY,
+                slow_factor: SLOW_FACTOR,
+                ..Default::default()
+            };
+            envs::osworld::loopback::router(vms).0
+        }
+        FleetEnv::Androidworld => {
+            let phones = envs::androidworld::loopback::LoopbackPhones {
+                screen,
+                tasks: args.tasks.max(1),
+                screenshot_latency: secs(args.screenshot_latency)?,
+                execute_latency: secs(args.action_latency)?,
+                slow_screenshot_every: SLOW_EVERY,
+                slow_factor: SLOW_FACTOR,
+                ..Default::default()
+            };
+            envs::androidworld::loopback::router(phones).0
+        }
     };
-    let (vm_router, _served) = envs::osworld::loopback::router(vms);
-    let router = harness::model::loopback::router(models).merge(vm_router);
+    let router = harness::model::loopback::router(models).merge(env_router);
     let policy = harness::http::ServePolicy {
         max_body_bytes: harness::model::loopback::MAX_REQUEST_BYTES,
         request_timeout: Duration::from_secs(600),
@@ -108,6 +161,7 @@ pub(crate) fn serve(args: ServeArgs) -> Result<ExitCode> {
 
 #[derive(Debug, Serialize)]
 struct FleetReport {
+    env: &'static str,
     latency_scale: f64,
     seconds: f64,
     /// Over every level, as the loopback fleet counted them.
@@ -130,8 +184,9 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
     }
     let scale = args.latency_scale;
     let scaled = |s: f64| s * scale;
+    let most = levels.iter().copied().max().unwrap_or(1);
     let mut child = std::process::Command::new(std::env::current_exe().context("finding precritic's own binary")?)
-        .args(["perf", "fleet-serve", "--agent-latency"])
+        .args(["perf", "fleet-serve", "--env", args.env.name(), "--tasks", &most.to_string(), "--agent-latency"])
         .arg(scaled(args.agent_latency).to_string())
         .arg("--critic-latency")
         .arg(scaled(args.critic_latency).to_string())
@@ -153,16 +208,22 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
     }
     harness::cpu_stages::set_counting(true);
     let result = run_levels(&args, &levels, &base);
-    let stats = crate::runtime::get()?.block_on(envs::osworld::loopback::fetch_stats(&base));
+    let stats = crate::runtime::get()?.block_on(async {
+        match args.env {
+            FleetEnv::Osworld => envs::osworld::loopback::fetch_stats(&base).await,
+            FleetEnv::Androidworld => envs::androidworld::loopback::fetch_stats(&base).await,
+        }
+    });
     drop(child.stdin.take());
     let _ = child.wait();
     let rows = result?;
     let stats = stats.map_err(|e| anyhow::anyhow!("reading the loopback servers' counts: {}", e.message))?;
     let unknown_routes = stats["unknown_routes"].as_u64().unwrap_or(u64::MAX);
     if unknown_routes > 0 {
-        bail!("precritic called {unknown_routes} route(s) the OSWorld VM server does not have (the loopback fleet counted them)");
+        bail!("precritic called {unknown_routes} route(s) the {} server does not have (the loopback fleet counted them)", args.env.name());
     }
     let report = FleetReport {
+        env: args.env.name(),
         latency_scale: scale,
         seconds: args.seconds,
         screenshots_served: stats["screenshots"].as_u64().unwrap_or(0),
@@ -173,7 +234,12 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(ExitCode::SUCCESS);
     }
-    println!("\nOSWorld episodes, ui-tars-1.5 + os-oracle critic, 1920x1080 PNG screenshots, loopback servers in another process");
+    match args.env {
+        FleetEnv::Osworld => println!("\nOSWorld episodes, ui-tars-1.5 + os-oracle critic, 1920x1080 PNG screenshots, loopback servers in another process"),
+        FleetEnv::Androidworld => println!(
+            "\nAndroidWorld episodes, ui-tars-1.5 + os-oracle critic, 1080x2400 frames as nested pixel lists (~30 MB of JSON each), loopback servers in another process"
+        ),
+    }
     println!(
         "(latencies x{scale}: agent {} s, critic {} s, action {} s, settle {} s, screenshot {} s, 1 in {SLOW_EVERY} x{SLOW_FACTOR})\n",
         args.agent_latency, args.critic_latency, args.action_latency, args.settle, args.screenshot_latency
@@ -214,7 +280,9 @@ fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<Flee
     let scratch = tempfile::tempdir().context("creating a scratch directory")?;
     let most = levels.iter().copied().max().unwrap_or(1);
     let examples = scratch.path().join("evaluation_examples");
-    write_infeasible_tasks(&examples, most)?;
+    if args.env == FleetEnv::Osworld {
+        write_infeasible_tasks(&examples, most)?;
+    }
     let scale = args.latency_scale;
     let step_latency = scale
         * (args.agent_latency
@@ -225,20 +293,36 @@ fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<Flee
     let runtime = crate::runtime::get()?;
     let mut rows = Vec::new();
     for &n in levels {
-        let config = envs::osworld::OsWorldConfig {
-            urls: (0..n).map(|i| format!("{base}/vm/{i}")).collect(),
-            meta: examples.join("test_all.json"),
-            examples: examples.clone(),
-            domains: vec![],
-            settle: Duration::ZERO,
-            accessibility: false,
-            sidecar: None,
-            client_password: "password".into(),
-            wait_seconds: 1.0,
-            retry: envs::remote::RetryPolicy::default(),
-            cache_dir: scratch.path().join("osworld-cache"),
+        let provider: Arc<dyn EnvironmentProvider> = match args.env {
+            FleetEnv::Osworld => {
+                let config = envs::osworld::OsWorldConfig {
+                    urls: (0..n).map(|i| format!("{base}/vm/{i}")).collect(),
+                    meta: examples.join("test_all.json"),
+                    examples: examples.clone(),
+                    domains: vec![],
+                    settle: Duration::ZERO,
+                    accessibility: false,
+                    sidecar: None,
+                    client_password: "password".into(),
+                    wait_seconds: 1.0,
+                    retry: envs::remote::RetryPolicy::default(),
+                    cache_dir: scratch.path().join("osworld-cache"),
+                };
+                Arc::new(envs::osworld::OsWorldProvider::new(config).map_err(|e| anyhow::anyhow!("{}", e.message))?)
+            }
+            FleetEnv::Androidworld => {
+                let config = envs::androidworld::AndroidWorldConfig {
+                    urls: (0..n).map(|i| format!("{base}/phone/{i}")).collect(),
+                    family: "android_world".into(),
+                    combinations: 1,
+                    seed: 30,
+                    metadata: None,
+                    retry: envs::remote::RetryPolicy::default(),
+                };
+                let connected = runtime.block_on(envs::androidworld::AndroidWorldProvider::connect(config));
+                Arc::new(connected.map_err(|e| anyhow::anyhow!("{}", e.message))?)
+            }
         };
-        let provider: Arc<dyn EnvironmentProvider> = Arc::new(envs::osworld::OsWorldProvider::new(config).map_err(|e| anyhow::anyhow!("{}", e.message))?);
         let tasks: Vec<_> = provider.tasks().into_iter().take(n).collect();
         let backends = registry::backends(None, true)?;
         let agents = registry::agents(&format!("ui-tars-1.5:{base}/v1(model={AGENT_MODEL}, concurrency={n})"), &backends)?;
@@ -262,7 +346,7 @@ fn run_levels(args: &FleetArgs, levels: &[usize], base: &str) -> Result<Vec<Flee
             format: MANIFEST_FORMAT.into(),
             format_version: MANIFEST_VERSION,
             created: chrono::Utc::now().to_rfc3339(),
-            settings: RunSettings { environment: "osworld".into(), loop_config: plan.loop_config.clone(), shard: None },
+            settings: RunSettings { environment: args.env.name().into(), loop_config: plan.loop_config.clone(), shard: None },
             environment: provider.info(),
             tasks: vec![],
             seeds: vec![],

@@ -10,6 +10,7 @@
 //! `--androidworld-combinations`), so a cell's seed does not change the task: run seed 0.
 
 pub mod json_action;
+pub mod loopback;
 pub mod pixels;
 
 use std::collections::BTreeMap;
@@ -269,8 +270,10 @@ impl AndroidWorldEnv {
         let client = self.client();
         let r = client.get("/screenshot", &[("wait_to_stabilize", "false".into())], CALL).await;
         let answer = self.lease.watch(r)?;
-        let frame = pixels::parse(&answer.body).map_err(|e| ComponentError::fatal(format!("GET {}/screenshot: {e}", client.base())))?;
-        let png = pixels::to_png(&frame).map_err(|e| ComponentError::fatal(e.to_string()))?;
+        use harness::cpu_stages::{measure, Stage};
+        let frame = measure(Stage::ScreenshotDecode, || pixels::parse(&answer.body))
+            .map_err(|e| ComponentError::fatal(format!("GET {}/screenshot: {e}", client.base())))?;
+        let png = measure(Stage::ScreenshotEncode, || pixels::to_png(&frame)).map_err(|e| ComponentError::fatal(e.to_string()))?;
         let size = Size { width: frame.width, height: frame.height };
         // The server exposes no UI elements (its StateResponse is unused).
         Ok(Observation { platform: Platform::Mobile, instruction, screenshot: Screenshot::from_png(png, size), elements: None })
