@@ -98,22 +98,8 @@ fn fake_android(state: Arc<Mutex<Device>>) -> Server {
             }
             ("POST", "/execute_action") => {
                 let a = r.json();
-                let kinds = [
-                    "click",
-                    "double_tap",
-                    "scroll",
-                    "swipe",
-                    "input_text",
-                    "navigate_home",
-                    "navigate_back",
-                    "keyboard_enter",
-                    "open_app",
-                    "status",
-                    "wait",
-                    "long_press",
-                    "answer",
-                ];
-                if !kinds.contains(&a["action_type"].as_str().unwrap_or("")) {
+                // The action types the real server builds a `JSONAction` from.
+                if !envs::androidworld::json_action::ACTION_TYPES.contains(&a["action_type"].as_str().unwrap_or("")) {
                     return Response::json(500, &json!({"detail": "invalid action"}));
                 }
                 if a["action_type"] == "input_text" && a["text"].as_str().unwrap_or("").contains("Keiko") {

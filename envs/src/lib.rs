@@ -7,8 +7,10 @@
 //! - [`osworld`]: OSWorld's in-VM server driven over HTTP (screenshots, pyautogui actions, the
 //!   accessibility tree, setup), with a Python sidecar for evaluation; OSWorld's result layout;
 //!   a loopback fleet of its VM servers for load tests ([`osworld::loopback`]).
-//! - [`androidworld`]: AndroidWorld's FastAPI server (its Docker image) over HTTP.
-//! - [`pool`]: pools of servers for parallel runs; [`remote`]: their HTTP plumbing.
+//! - [`androidworld`]: AndroidWorld's FastAPI server (its Docker image) over HTTP; a loopback
+//!   fleet of its servers for load tests ([`androidworld::loopback`]).
+//! - [`pool`]: pools of servers for parallel runs; [`remote`]: their HTTP plumbing;
+//!   [`loopback`]: what the loopback fleets share.
 //!
 //! # What it must not do
 //! - Let privileged information into observations: screenshots and element lists show only what a
@@ -21,6 +23,7 @@
 //! None yet.
 
 pub mod androidworld;
+pub mod loopback;
 pub mod osworld;
 pub mod pool;
 pub mod preflight;

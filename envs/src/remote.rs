@@ -155,7 +155,8 @@ impl ServerClient {
                             let detail = String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).trim().to_string();
                             last = format!("{method} {url}: HTTP {status}{}", if detail.is_empty() { String::new() } else { format!(": {detail}") });
                         }
-                        Ok(bytes) => return Ok(Answer { status, content_type, body: bytes.to_vec() }),
+                        // Takes the buffer over where reqwest's is not shared (a screenshot is tens of MB).
+                        Ok(bytes) => return Ok(Answer { status, content_type, body: Vec::from(bytes) }),
                     }
                 }
             }

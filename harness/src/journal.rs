@@ -234,6 +234,18 @@ impl std::fmt::Display for RunStop {
     }
 }
 
+/// US dollars the agent and critic calls of every try in `events` cost.
+pub(crate) fn spent_by_tries(events: &[Event]) -> f64 {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Attempt { attempt, .. } => Some(RoleUsage::of_attempt(attempt)),
+            _ => None,
+        })
+        .map(|u| u.agent.cost_usd + u.critic.cost_usd)
+        .sum()
+}
+
 impl Event {
     /// The cell and try an event belongs to; `None` for events of the whole run.
     pub fn cell_try(&self) -> Option<(&CellKey, u32)> {

@@ -238,7 +238,7 @@ pub async fn judge_run(
     observer.planned(work.len() + done.len(), done.len());
 
     let limits = RunLimits { max_cost_usd: opts.max_cost_usd, ..RunLimits::default() };
-    let spent_before = if opts.max_cost_usd.is_some() { crate::runner::spent_by_tries(&events) + spent_usd(dir.root())? } else { 0.0 };
+    let spent_before = if opts.max_cost_usd.is_some() { crate::journal::spent_by_tries(&events) + spent_usd(dir.root())? } else { 0.0 };
     drop(events);
     let monitor = Arc::new(Monitor::new(limits, spent_before));
     // When the cap was reached and how many judgements were running then (the stop's line is

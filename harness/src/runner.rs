@@ -280,7 +280,7 @@ pub async fn execute(
     let (journal, contents) = Journal::open_with(&dir.journal_path(), plan.durability)?;
     let states = CellStates::from_events(&contents.events);
     // Money spent is spent: earlier invocations' calls and outcome judgements count against the cap.
-    let spent_before = spent_by_tries(&contents.events) + crate::outcome::spent_usd(dir.root())?;
+    let spent_before = crate::journal::spent_by_tries(&contents.events) + crate::outcome::spent_usd(dir.root())?;
     drop(contents.events);
 
     let cells = plan.cells();
@@ -392,18 +392,6 @@ impl Drop for RunningCell {
     fn drop(&mut self) {
         self.0.monitor.leave();
     }
-}
-
-/// US dollars the agent and critic calls of every try in `events` cost.
-pub(crate) fn spent_by_tries(events: &[Event]) -> f64 {
-    events
-        .iter()
-        .filter_map(|e| match e {
-            Event::Attempt { attempt, .. } => Some(RoleUsage::of_attempt(attempt)),
-            _ => None,
-        })
-        .map(|u| u.agent.cost_usd + u.critic.cost_usd)
-        .sum()
 }
 
 fn record_stop(journal: &Journal, monitor: &Monitor, stop: RunStop) -> Result<(), Error> {

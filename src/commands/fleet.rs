@@ -109,28 +109,20 @@ pub(crate) fn serve(args: ServeArgs) -> Result<ExitCode> {
     let secs = |s: f64| Duration::try_from_secs_f64(s).context("latencies must be non-negative seconds");
     let screen = args.env.screen();
     let models = LoopbackModels { agent_latency: secs(args.agent_latency)?, critic_latency: secs(args.critic_latency)?, jitter: 0.3, screen };
+    let latencies = envs::loopback::Latencies {
+        screenshot: secs(args.screenshot_latency)?,
+        execute: secs(args.action_latency)?,
+        slow_screenshot_every: SLOW_EVERY,
+        slow_factor: SLOW_FACTOR,
+        ..Default::default()
+    };
     let env_router = match args.env {
         FleetEnv::Osworld => {
-            let vms = envs::osworld::loopback::LoopbackVms {
-                screen,
-                screenshot_latency: secs(args.screenshot_latency)?,
-                execute_latency: secs(args.action_latency)?,
-                slow_screenshot_every: SLOW_EVERY,
-                slow_factor: SLOW_FACTOR,
-                ..Default::default()
-            };
+            let vms = envs::osworld::loopback::LoopbackVms { screen, latencies, ..Default::default() };
             envs::osworld::loopback::router(vms).0
         }
         FleetEnv::Androidworld => {
-            let phones = envs::androidworld::loopback::LoopbackPhones {
-                screen,
-                tasks: args.tasks.max(1),
-                screenshot_latency: secs(args.screenshot_latency)?,
-                execute_latency: secs(args.action_latency)?,
-                slow_screenshot_every: SLOW_EVERY,
-                slow_factor: SLOW_FACTOR,
-                ..Default::default()
-            };
+            let phones = envs::androidworld::loopback::LoopbackPhones { screen, tasks: args.tasks.max(1), latencies, ..Default::default() };
             envs::androidworld::loopback::router(phones).0
         }
     };
@@ -208,12 +200,7 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
     }
     harness::cpu_stages::set_counting(true);
     let result = run_levels(&args, &levels, &base);
-    let stats = crate::runtime::get()?.block_on(async {
-        match args.env {
-            FleetEnv::Osworld => envs::osworld::loopback::fetch_stats(&base).await,
-            FleetEnv::Androidworld => envs::androidworld::loopback::fetch_stats(&base).await,
-        }
-    });
+    let stats = crate::runtime::get()?.block_on(envs::loopback::fetch_stats(&base));
     drop(child.stdin.take());
     let _ = child.wait();
     let rows = result?;

@@ -28,6 +28,23 @@ fn px(v: f64) -> i64 {
     v.round() as i64
 }
 
+/// The `JSONAction.action_type`s AndroidWorld's server executes (`android_world/env/json_action.py`).
+pub const ACTION_TYPES: [&str; 13] = [
+    "click",
+    "double_tap",
+    "scroll",
+    "swipe",
+    "input_text",
+    "navigate_home",
+    "navigate_back",
+    "keyboard_enter",
+    "open_app",
+    "status",
+    "wait",
+    "long_press",
+    "answer",
+];
+
 /// The JSONAction for `action`.
 pub fn json_action(action: &Action) -> Result<Value, NoEquivalent> {
     let Action::Mobile(m) = action else {

@@ -11,42 +11,20 @@
 //! are not a `JSONAction`, are counted, so a run can check that it spoke only the real server's
 //! routes.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
 
 use axum::body::{Body, Bytes};
 use axum::extract::State;
 use axum::http::{Method, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
-use harness::model::loopback::jittered;
 use serde_json::json;
 
-/// `GET` this (outside any `/phone/<i>`) for what the fleet served: `screenshots`, `executed`,
-/// `unknown_routes`.
-pub const STATS_ROUTE: &str = "/loopback/phone-stats";
+pub use crate::loopback::{fetch_stats, Latencies, Served, STATS_ROUTE};
 
 /// The one task template the loopback suite lists. It is not in AndroidWorld's metadata, so it
 /// has no step budget of its own: the run's `--max-steps` bounds it.
 pub const TASK_NAME: &str = "LoopbackFleetTask";
-
-/// `JSONAction.action_type`s AndroidWorld's server executes.
-const ACTION_TYPES: [&str; 13] = [
-    "click",
-    "double_tap",
-    "scroll",
-    "swipe",
-    "input_text",
-    "navigate_home",
-    "navigate_back",
-    "keyboard_enter",
-    "open_app",
-    "status",
-    "wait",
-    "long_press",
-    "answer",
-];
 
 /// How the loopback phones behave.
 #[derive(Debug, Clone, PartialEq)]
@@ -57,43 +35,14 @@ pub struct LoopbackPhones {
     pub frames: usize,
     /// Instances of [`TASK_NAME`] the suite lists.
     pub tasks: u32,
-    /// Mean latency of `GET /screenshot`.
-    pub screenshot_latency: Duration,
-    /// Mean latency of `POST /execute_action`.
-    pub execute_latency: Duration,
-    /// Latencies vary uniformly within this share of their mean.
-    pub jitter: f64,
-    /// One screenshot in this many is slow.
-    pub slow_screenshot_every: u64,
-    /// How much slower a slow screenshot is.
-    pub slow_factor: f64,
+    /// `GET /screenshot` and `POST /execute_action`.
+    pub latencies: Latencies,
 }
 
 impl Default for LoopbackPhones {
     fn default() -> Self {
-        LoopbackPhones {
-            screen: (1080, 2400),
-            frames: 4,
-            tasks: 64,
-            screenshot_latency: Duration::from_millis(300),
-            execute_latency: Duration::from_secs(1),
-            jitter: 0.3,
-            slow_screenshot_every: 50,
-            slow_factor: 5.0,
-        }
+        LoopbackPhones { screen: (1080, 2400), frames: 4, tasks: 64, latencies: Latencies::default() }
     }
-}
-
-/// What the fleet served.
-#[derive(Debug, Default)]
-pub struct Served {
-    /// Screenshots sent.
-    pub screenshots: AtomicU64,
-    /// Actions executed.
-    pub executed: AtomicU64,
-    /// Requests for routes the real server does not have (or that precritic should not call).
-    pub unknown: AtomicU64,
-    draws: AtomicU64,
 }
 
 /// A rendered frame's JSON, split where the counter goes: `head` ends just inside the first
@@ -112,13 +61,7 @@ struct Fleet {
 /// A phone-like frame's RGB pixels: a status bar, an app bar, list rows with avatars and a
 /// noisy band (photos, text) that keeps the JSON at a realistic mix of 1- to 3-digit values.
 fn phone_pixels(width: u32, height: u32, seed: u32) -> Vec<[u8; 3]> {
-    let mut state = 0x2545_F491u32 ^ seed.wrapping_mul(0x9E37_79B9);
-    let mut next = || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        state
-    };
+    let mut next = crate::loopback::noise(seed);
     let mut pixels = Vec::with_capacity((width * height) as usize);
     for y in 0..height {
         for x in 0..width {
@@ -128,8 +71,7 @@ fn phone_pixels(width: u32, height: u32, seed: u32) -> Vec<[u8; 3]> {
             } else if y < 220 {
                 [(26 + seed * 30 % 200) as u8, 115, 232]
             } else if row < 36 && x > 180 {
-                let r = next();
-                [(r & 0xff) as u8, (r >> 8 & 0xff) as u8, (r >> 16 & 0xff) as u8]
+                crate::loopback::noise_rgb(next())
             } else if (40..140).contains(&x) && (20..120).contains(&row) {
                 [219, 68, 55]
             } else if row == 179 {
@@ -202,14 +144,8 @@ async fn route(State(fleet): State<Arc<Fleet>>, method: Method, uri: Uri, body: 
     let query = uri.query().unwrap_or("");
     let has = |key: &str| query.split('&').any(|kv| kv.split_once('=').is_some_and(|(k, _)| k == key));
     let c = &fleet.config;
-    let draw = fleet.served.draws.fetch_add(1, Ordering::Relaxed);
     match (method.as_str(), route.as_str()) {
-        ("GET", STATS_ROUTE) => Json(json!({
-            "screenshots": fleet.served.screenshots.load(Ordering::Relaxed),
-            "executed": fleet.served.executed.load(Ordering::Relaxed),
-            "unknown_routes": fleet.served.unknown.load(Ordering::Relaxed),
-        }))
-        .into_response(),
+        ("GET", STATS_ROUTE) => fleet.served.stats(),
         ("GET", "/health") => Json(json!({"status": "success"})).into_response(),
         ("GET", "/suite/reinitialize") if has("n_task_combinations") && has("seed") && has("task_family") => ok(),
         ("GET", "/suite/task_list") if has("max_index") => Json(json!({"task_list": [TASK_NAME]})).into_response(),
@@ -222,10 +158,7 @@ async fn route(State(fleet): State<Arc<Fleet>>, method: Method, uri: Uri, body: 
         // The agent here never says `status`, so AndroidWorld's rule scores its episodes 0 anyway.
         ("GET", "/task/score") if has("task_type") && has("task_idx") => Json(json!({"score": 0.0})).into_response(),
         ("GET", "/screenshot") if has("wait_to_stabilize") => {
-            let n = fleet.served.screenshots.fetch_add(1, Ordering::Relaxed);
-            let slow = c.slow_screenshot_every > 0 && n % c.slow_screenshot_every == c.slow_screenshot_every - 1;
-            let mean = if slow { c.screenshot_latency.mul_f64(c.slow_factor) } else { c.screenshot_latency };
-            tokio::time::sleep(jittered(mean, c.jitter, draw)).await;
+            let n = fleet.served.screenshot(&c.latencies).await;
             let frame = &fleet.frames[(n as usize) % fleet.frames.len()];
             // The 30 MB stay shared; only the counter's few bytes are new per answer.
             let chunks: [Result<Bytes, std::convert::Infallible>; 3] = [Ok(frame.head.clone()), Ok(counter_pixel(n)), Ok(frame.tail.clone())];
@@ -238,25 +171,18 @@ async fn route(State(fleet): State<Arc<Fleet>>, method: Method, uri: Uri, body: 
             // The real server builds a `JSONAction` from the body; an action it cannot build is a 500.
             let action_type =
                 serde_json::from_slice::<serde_json::Value>(&body).ok().and_then(|v| v.get("action_type").and_then(|t| t.as_str()).map(str::to_owned));
-            if !action_type.as_deref().is_some_and(|t| ACTION_TYPES.contains(&t)) {
-                fleet.served.unknown.fetch_add(1, Ordering::Relaxed);
+            if !action_type.as_deref().is_some_and(|t| super::json_action::ACTION_TYPES.contains(&t)) {
+                fleet.served.unknown();
                 return (StatusCode::INTERNAL_SERVER_ERROR, Json(json!({"detail": format!("not a JSONAction: {action_type:?}")}))).into_response();
             }
-            fleet.served.executed.fetch_add(1, Ordering::Relaxed);
-            tokio::time::sleep(jittered(c.execute_latency, c.jitter, draw)).await;
+            fleet.served.execute(&c.latencies).await;
             ok()
         }
         _ => {
-            fleet.served.unknown.fetch_add(1, Ordering::Relaxed);
+            fleet.served.unknown();
             (StatusCode::NOT_FOUND, Json(json!({"detail": format!("the loopback phone has no route {method} {route}")}))).into_response()
         }
     }
-}
-
-/// What the fleet at `base` served so far (its [`STATS_ROUTE`]).
-pub async fn fetch_stats(base: &str) -> Result<serde_json::Value, harness::ComponentError> {
-    let client = crate::remote::ServerClient::new(base, crate::remote::RetryPolicy::default())?;
-    client.get_json(STATS_ROUTE, &[], Duration::from_secs(10)).await
 }
 
 #[cfg(test)]
@@ -280,5 +206,37 @@ mod tests {
         assert_eq!(fa.rgb[3..], expected[..], "the pixels written are the frame's");
         // Compact separators, as FastAPI writes numpy's lists.
         assert!(a.starts_with(b"{\"pixels\":[[[1,0,0],[32,33,36],"), "{:?}", String::from_utf8_lossy(&a[..40]));
+    }
+}
+
+/// `cargo test --release -p precritic-envs --lib pixel_list_decode_speed -- --ignored --nocapture`:
+/// AndroidWorld's 1080x2400 pixel lists decoded by `pixels::parse` against serde_json reading the
+/// same body into typed nested vectors, in one process (fastest of 5 each).
+#[cfg(test)]
+mod timing {
+    use super::*;
+
+    #[test]
+    #[ignore = "a timing run, not a check"]
+    fn pixel_list_decode_speed() {
+        let frame = frame_json(1080, 2400, 1);
+        let body = [&frame.head[..], &counter_pixel(7)[..], &frame.tail[..]].concat();
+        let fastest = |f: &dyn Fn() -> usize| {
+            (0..5)
+                .map(|_| {
+                    let t = std::time::Instant::now();
+                    assert!(f() > 0);
+                    t.elapsed().as_secs_f64()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        #[derive(serde::Deserialize)]
+        struct Answer {
+            pixels: Vec<Vec<[u8; 3]>>,
+        }
+        let ours = fastest(&|| super::super::pixels::parse(&body).map(|f| f.rgb.len()).unwrap_or(0));
+        let serde = fastest(&|| serde_json::from_slice::<Answer>(&body).map(|a| a.pixels.len()).unwrap_or(0));
+        let mb = body.len() as f64 / 1e6;
+        println!("{mb:.1} MB: pixels::parse {:.1} ms ({:.0} MB/s), serde_json {:.1} ms; {:.2}x", ours * 1e3, mb / ours, serde * 1e3, serde / ours);
     }
 }

@@ -36,6 +36,16 @@ pub fn parse(body: &[u8]) -> Result<Frame, PixelError> {
     let mut value: Option<u32> = None;
     let err = |at: usize, what: &str| PixelError(format!("byte {at}: {what}"));
     while i < body.len() {
+        // Nearly every byte is inside a pixel written compactly (`[r,g,b]`, as FastAPI writes
+        // numpy's lists): read those whole; anything else goes through the general scan below.
+        if depth == 2 && body[i] == b'[' {
+            if let Some((pixel, next)) = compact_pixel(body, i) {
+                rgb.extend_from_slice(&pixel);
+                row_pixels += 1;
+                i = next;
+                continue;
+            }
+        }
         let b = body[i];
         match b {
             b'0'..=b'9' => {
@@ -95,6 +105,33 @@ pub fn parse(body: &[u8]) -> Result<Frame, PixelError> {
     Err(PixelError("the pixel list is cut short".into()))
 }
 
+/// The pixel `[r,g,b]` starting at `at` (three values of one to three digits, no spaces), and the
+/// index after its `]`; `None` for anything else, which the general scan then reads or rejects.
+#[inline]
+fn compact_pixel(body: &[u8], at: usize) -> Option<([u8; 3], usize)> {
+    let mut i = at + 1;
+    let mut pixel = [0u8; 3];
+    for (channel, slot) in pixel.iter_mut().enumerate() {
+        let start = i;
+        let mut value = 0u32;
+        while i - start < 3 {
+            let digit = body.get(i)?.wrapping_sub(b'0');
+            if digit > 9 {
+                break;
+            }
+            value = value * 10 + u32::from(digit);
+            i += 1;
+        }
+        let end = if channel < 2 { b',' } else { b']' };
+        if i == start || value > 255 || *body.get(i)? != end {
+            return None;
+        }
+        *slot = value as u8;
+        i += 1;
+    }
+    Some((pixel, i))
+}
+
 /// Encode a frame as PNG (fast compression: frames are stored once and read rarely).
 pub fn to_png(frame: &Frame) -> Result<Vec<u8>, PixelError> {
     let mut out = Vec::with_capacity(frame.rgb.len() / 4);
@@ -126,6 +163,59 @@ mod tests {
     }
 
     #[test]
+    fn compact_and_spaced_lists_read_alike() {
+        // Every value width, with and without spaces, and pixels the compact reader hands on to the
+        // general scan (spaces inside one pixel only, a leading zero) in the same rows.
+        let mut state = 7u32;
+        let mut next = || {
+            state = state.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            (state >> 16) as u8
+        };
+        let (w, h) = (37, 5);
+        let values: Vec<u8> = (0..w * h * 3).map(|_| next()).collect();
+        let write = |sep: &str, odd: bool| {
+            let rows: Vec<String> = values
+                .chunks(w * 3)
+                .map(|row| {
+                    let pixels: Vec<String> = row
+                        .chunks(3)
+                        .enumerate()
+                        .map(|(i, p)| {
+                            if odd && i % 5 == 1 {
+                                format!("[ {}, {} ,{}]", p[0], p[1], p[2])
+                            } else if odd && i % 7 == 3 {
+                                format!("[0{},{},{}]", p[0] % 100, p[1], p[2])
+                            } else {
+                                format!("[{}{sep}{}{sep}{}]", p[0], p[1], p[2])
+                            }
+                        })
+                        .collect();
+                    format!("[{}]", pixels.join(sep))
+                })
+                .collect();
+            format!("{{\"pixels\":[{}]}}", rows.join(sep))
+        };
+        let compact = parse(write(",", false).as_bytes()).unwrap();
+        assert_eq!((compact.width, compact.height), (w as u32, h as u32));
+        assert_eq!(compact.rgb, values);
+        assert_eq!(parse(write(", ", false).as_bytes()).unwrap(), compact);
+        let mixed = parse(write(",", true).as_bytes()).unwrap();
+        let expected: Vec<u8> = values
+            .chunks(3)
+            .enumerate()
+            .flat_map(|(i, p)| {
+                let i = i % w;
+                if i % 5 != 1 && i % 7 == 3 {
+                    vec![p[0] % 100, p[1], p[2]]
+                } else {
+                    p.to_vec()
+                }
+            })
+            .collect();
+        assert_eq!(mixed.rgb, expected);
+    }
+
+    #[test]
     fn rejects_malformed_frames() {
         for (body, want) in [
             (&br#"{"pixels": [[[1, 2]]]}"#[..], "2 channels"),
@@ -134,6 +224,12 @@ mod tests {
             (br#"{"pixels": [[[1, 2, 3]]"#, "cut short"),
             (br#"{"other": 1}"#, "no `pixels`"),
             (br#"{"pixels": [[[1, -2, 3]]]}"#, "unexpected"),
+            // The same faults written compactly, where the compact reader sees them first.
+            (br#"{"pixels":[[[1,2],[1,2,3]]]}"#, "2 channels"),
+            (br#"{"pixels":[[[1,2,3,4]]]}"#, "4 channels"),
+            (br#"{"pixels":[[[1,2,1000]]]}"#, "above 255"),
+            (br#"{"pixels":[[[1,2,3]],[[1,2,3],[4,5,6]]]}"#, "row 1 has 2 pixels"),
+            (br#"{"pixels":[[[1,2,3]"#, "cut short"),
         ] {
             let e = parse(body).unwrap_err().to_string();
             assert!(e.contains(want), "{e} (wanted {want})");

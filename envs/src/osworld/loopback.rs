@@ -9,21 +9,16 @@
 //! occasional slow screenshot). Requests to unknown routes are counted, so a run can check that
 //! it spoke only the real server's routes.
 
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
 
 use axum::body::{Body, Bytes};
 use axum::extract::State;
 use axum::http::{Method, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use axum::{Json, Router};
-use harness::model::loopback::jittered;
 use serde_json::json;
 
-/// `GET` this (outside any `/vm/<i>`) for what the fleet served: `screenshots`, `executed`,
-/// `unknown_routes`.
-pub const STATS_ROUTE: &str = "/loopback/stats";
+pub use crate::loopback::{fetch_stats, Latencies, Served, STATS_ROUTE};
 
 /// How the loopback VMs behave.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,42 +27,14 @@ pub struct LoopbackVms {
     pub screen: (u32, u32),
     /// Distinct frames encoded up front (the bytes still differ per request).
     pub frames: usize,
-    /// Mean latency of `GET /screenshot`.
-    pub screenshot_latency: Duration,
-    /// Mean latency of `POST /execute` (the action itself).
-    pub execute_latency: Duration,
-    /// Latencies vary uniformly within this share of their mean.
-    pub jitter: f64,
-    /// One screenshot in this many is slow.
-    pub slow_screenshot_every: u64,
-    /// How much slower a slow screenshot is.
-    pub slow_factor: f64,
+    /// `GET /screenshot` and `POST /execute` (the action itself).
+    pub latencies: Latencies,
 }
 
 impl Default for LoopbackVms {
     fn default() -> Self {
-        LoopbackVms {
-            screen: (1920, 1080),
-            frames: 8,
-            screenshot_latency: Duration::from_millis(300),
-            execute_latency: Duration::from_secs(1),
-            jitter: 0.3,
-            slow_screenshot_every: 50,
-            slow_factor: 5.0,
-        }
+        LoopbackVms { screen: (1920, 1080), frames: 8, latencies: Latencies::default() }
     }
-}
-
-/// What the fleet served.
-#[derive(Debug, Default)]
-pub struct Served {
-    /// Screenshots sent.
-    pub screenshots: AtomicU64,
-    /// Actions executed.
-    pub executed: AtomicU64,
-    /// Requests for routes the real server does not have (or that precritic should not call).
-    pub unknown: AtomicU64,
-    draws: AtomicU64,
 }
 
 struct Fleet {
@@ -80,21 +47,14 @@ struct Fleet {
 /// at a realistic size, all shifted by `seed`.
 fn frame(width: u32, height: u32, seed: u32) -> Vec<u8> {
     let mut pixels = vec![0u8; (width * height * 3) as usize];
-    let mut state = 0x2545_F491u32 ^ seed.wrapping_mul(0x9E37_79B9);
-    let mut next = || {
-        state ^= state << 13;
-        state ^= state >> 17;
-        state ^= state << 5;
-        state
-    };
+    let mut next = crate::loopback::noise(seed);
     for y in 0..height {
         for x in 0..width {
             let i = ((y * width + x) * 3) as usize;
             let window = x > 200 + seed * 40 && x < 1400 + seed * 20 && y > 120 && y < 900;
             let band = y % 270 < 24;
             let rgb = if band {
-                let r = next();
-                [(r & 0xff) as u8, (r >> 8 & 0xff) as u8, (r >> 16 & 0xff) as u8]
+                crate::loopback::noise_rgb(next())
             } else if window {
                 [246, 246, 248]
             } else if y < 32 {
@@ -152,43 +112,27 @@ async fn route(State(fleet): State<Arc<Fleet>>, method: Method, uri: Uri, _body:
     // `/vm/<i>/<route>`: the VM number only tells the VMs apart in logs.
     let route = path.strip_prefix("/vm/").and_then(|rest| rest.split_once('/')).map(|(_, r)| format!("/{r}")).unwrap_or_else(|| path.to_string());
     let c = &fleet.config;
-    let draw = fleet.served.draws.fetch_add(1, Ordering::Relaxed);
     match (method.as_str(), route.as_str()) {
         // Not a VM route: what the fleet served, for the benchmark to check at the end.
-        ("GET", STATS_ROUTE) => Json(json!({
-            "screenshots": fleet.served.screenshots.load(Ordering::Relaxed),
-            "executed": fleet.served.executed.load(Ordering::Relaxed),
-            "unknown_routes": fleet.served.unknown.load(Ordering::Relaxed),
-        }))
-        .into_response(),
+        ("GET", STATS_ROUTE) => fleet.served.stats(),
         ("GET", "/terminal") => Json(json!({"output": null, "status": "success"})).into_response(),
         ("POST", "/screen_size") => Json(json!({"width": c.screen.0, "height": c.screen.1})).into_response(),
         ("GET", "/screenshot") => {
-            let n = fleet.served.screenshots.fetch_add(1, Ordering::Relaxed);
-            let slow = c.slow_screenshot_every > 0 && n % c.slow_screenshot_every == c.slow_screenshot_every - 1;
-            let mean = if slow { c.screenshot_latency.mul_f64(c.slow_factor) } else { c.screenshot_latency };
-            tokio::time::sleep(jittered(mean, c.jitter, draw)).await;
+            let n = fleet.served.screenshot(&c.latencies).await;
             let png = with_counter(&fleet.frames[(n as usize) % fleet.frames.len()], n);
             Response::builder().header("content-type", "image/png").body(Body::from(png)).unwrap_or_else(|_| StatusCode::INTERNAL_SERVER_ERROR.into_response())
         }
         ("POST", "/execute") | ("POST", "/setup/execute") => {
             if route == "/execute" {
-                fleet.served.executed.fetch_add(1, Ordering::Relaxed);
-                tokio::time::sleep(jittered(c.execute_latency, c.jitter, draw)).await;
+                fleet.served.execute(&c.latencies).await;
             }
             Json(json!({"status": "success", "output": "", "error": "", "returncode": 0})).into_response()
         }
         _ => {
-            fleet.served.unknown.fetch_add(1, Ordering::Relaxed);
+            fleet.served.unknown();
             (StatusCode::NOT_FOUND, Json(json!({"error": format!("the loopback VM has no route {method} {route}")}))).into_response()
         }
     }
-}
-
-/// What the fleet at `base` served so far (its [`STATS_ROUTE`]).
-pub async fn fetch_stats(base: &str) -> Result<serde_json::Value, harness::ComponentError> {
-    let client = crate::remote::ServerClient::new(base, crate::remote::RetryPolicy::default())?;
-    client.get_json(STATS_ROUTE, &[], Duration::from_secs(10)).await
 }
 
 #[cfg(test)]
