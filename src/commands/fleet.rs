@@ -28,7 +28,7 @@ use crate::registry;
 pub(crate) enum FleetEnv {
     /// OSWorld's VM server: 1920x1080 desktop PNGs.
     Osworld,
-    /// AndroidWorld's server: 1080x2400 phone frames as nested pixel lists (~30 MB of JSON each).
+    /// AndroidWorld's server: 1080x2400 phone frames as nested pixel lists (~35 MB of JSON each).
     Androidworld,
 }
 
@@ -224,7 +224,7 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
     match args.env {
         FleetEnv::Osworld => println!("\nOSWorld episodes, ui-tars-1.5 + os-oracle critic, 1920x1080 PNG screenshots, loopback servers in another process"),
         FleetEnv::Androidworld => println!(
-            "\nAndroidWorld episodes, ui-tars-1.5 + os-oracle critic, 1080x2400 frames as nested pixel lists (~30 MB of JSON each), loopback servers in another process"
+            "\nAndroidWorld episodes, ui-tars-1.5 + os-oracle critic, 1080x2400 frames as nested pixel lists (~35 MB of JSON each), loopback servers in another process"
         ),
     }
     println!(

@@ -347,7 +347,7 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome
     let jobs = plan.jobs.max(1) * 4;
     // A run stopped at its spending cap judges nothing more until a re-run raises it.
     let at_cap = matches!(outcome.stopped, Some(harness::journal::RunStop::Cost { .. }));
-    let judging_stop = if at_cap { None } else { judge_outcomes(&dir, &manifest, outcome_critics, jobs, plan.limits.max_cost_usd, quiet)?.stop };
+    let judging_stop = if at_cap { None } else { judge_outcomes(&dir, &manifest, outcome_critics, jobs, plan.limits.max_cost_usd, quiet)? };
     let report = harness::report::load(&dir, &manifest)?;
     harness::report::write(&dir, &report)?;
     // The viewer without rendering (scenes render on demand: `report --html` or `--serve`).
@@ -359,17 +359,10 @@ fn execute_plan(plan: RunPlan, env_spec: &harness::Spec, run_dir: &Path, outcome
     Ok(Executed { dir, report, outcome, judging_stop, viewer, extras })
 }
 
-/// What the outcome critics' passes did.
-pub(crate) struct Judged {
-    pub(crate) summaries: Vec<OutcomeSummary>,
-    /// Where `--max-cost` stopped them: the critic's summary (with the stop and what it left
-    /// unjudged); the critics after it did not run.
-    pub(crate) stop: Option<OutcomeSummary>,
-}
-
 /// Judge every finished episode of `dir` with each outcome critic (resuming what an earlier pass
 /// judged) until the run directory's spend reaches `max_cost_usd`; a judgement whose call failed
-/// after its retries fails the command, and the next invocation retries it.
+/// after its retries fails the command, and the next invocation retries it. Returns the summary
+/// of the pass the cap stopped, if it stopped one (the critics after it did not run).
 pub(crate) fn judge_outcomes(
     dir: &Arc<RunDir>,
     manifest: &Manifest,
@@ -377,9 +370,8 @@ pub(crate) fn judge_outcomes(
     jobs: usize,
     max_cost_usd: Option<f64>,
     quiet: bool,
-) -> Result<Judged> {
+) -> Result<Option<OutcomeSummary>> {
     let runtime = crate::runtime::get()?;
-    let mut out = Judged { summaries: Vec::new(), stop: None };
     for critic in critics {
         let bar = Arc::new(super::bench::Bar::new(quiet, "episodes judged"));
         let opts = OutcomeOptions { jobs, sync: true, max_cost_usd };
@@ -387,8 +379,7 @@ pub(crate) fn judge_outcomes(
         bar.0.finish_and_clear();
         let summary = summary?;
         if summary.stopped.is_some() {
-            out.stop = Some(summary);
-            return Ok(out);
+            return Ok(Some(summary));
         }
         if summary.failed > 0 {
             bail!(
@@ -398,9 +389,8 @@ pub(crate) fn judge_outcomes(
                 summary.critic
             );
         }
-        out.summaries.push(summary);
     }
-    Ok(out)
+    Ok(None)
 }
 
 /// A run carried out, before anything is printed.

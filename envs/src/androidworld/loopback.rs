@@ -3,7 +3,7 @@
 //! `server/android_server.py` that precritic calls, with its answer shapes — so that
 //! `--androidworld-url http://127.0.0.1:PORT/phone/<i>` is one emulator. `GET /screenshot`
 //! answers as the real server does, the frame as nested pixel lists (numpy's `tolist()` through
-//! FastAPI's compact JSON: about 30 MB for a 1080x2400 phone), from a few frames rendered up front;
+//! FastAPI's compact JSON: about 35 MB for a 1080x2400 phone), from a few frames rendered up front;
 //! the first pixel of every answer carries a counter, so no two answers decode to the same image
 //! and nothing downstream can cache them away. Latencies are drawn around the peers' (a second per
 //! action, 0.3 s per screenshot, an occasional slow one); requests to routes the real server does
@@ -160,7 +160,7 @@ async fn route(State(fleet): State<Arc<Fleet>>, method: Method, uri: Uri, body: 
         ("GET", "/screenshot") if has("wait_to_stabilize") => {
             let n = fleet.served.screenshot(&c.latencies).await;
             let frame = &fleet.frames[(n as usize) % fleet.frames.len()];
-            // The 30 MB stay shared; only the counter's few bytes are new per answer.
+            // The 35 MB stay shared; only the counter's few bytes are new per answer.
             let chunks: [Result<Bytes, std::convert::Infallible>; 3] = [Ok(frame.head.clone()), Ok(counter_pixel(n)), Ok(frame.tail.clone())];
             Response::builder()
                 .header("content-type", "application/json")
