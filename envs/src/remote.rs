@@ -71,6 +71,22 @@ impl Answer {
     }
 }
 
+/// Takes a 2xx answer's body chunk by chunk as it arrives ([`ServerClient::get_streamed`]).
+pub trait BodySink: Send {
+    /// A try begins: forget what an earlier one fed.
+    fn restart(&mut self);
+    /// The next chunk of the body; `Err` ends the request as failed (not retried).
+    fn chunk(&mut self, bytes: &[u8]) -> Result<(), String>;
+}
+
+/// How a try reads a successful answer's body.
+enum Read<'a> {
+    /// Into [`Answer::body`].
+    Collect,
+    /// Chunk by chunk into a sink; [`Answer::body`] stays empty.
+    Stream(&'a mut dyn BodySink),
+}
+
 /// A client for one server (`base` like `http://10.0.0.5:5000`). Cheap to clone.
 #[derive(Debug, Clone)]
 pub struct ServerClient {
@@ -111,6 +127,18 @@ impl ServerClient {
         body: &Body,
         timeout: Duration,
     ) -> Result<Answer, ComponentError> {
+        self.request_reading(method, route, query, body, timeout, Read::Collect).await
+    }
+
+    async fn request_reading(
+        &self,
+        method: reqwest::Method,
+        route: &str,
+        query: &[(&str, String)],
+        body: &Body,
+        timeout: Duration,
+        mut read: Read<'_>,
+    ) -> Result<Answer, ComponentError> {
         let url = format!("{}{route}", self.base);
         let tries = self.retry.tries.max(1);
         let mut last = String::new();
@@ -143,20 +171,37 @@ impl ServerClient {
                         format!("{method} {url}: request failed")
                     };
                 }
-                Ok(resp) => {
+                Ok(mut resp) => {
                     let status = resp.status().as_u16();
                     after = retry_after(resp.headers());
                     let content_type = resp.headers().get(reqwest::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_ascii_lowercase();
-                    match resp.bytes().await {
-                        Err(e) => {
-                            last = format!("{method} {url}: reading the answer failed ({})", if e.is_timeout() { "timed out" } else { "connection lost" })
+                    if let (Read::Stream(sink), true) = (&mut read, (200..300).contains(&status)) {
+                        sink.restart();
+                        let streamed = loop {
+                            match resp.chunk().await {
+                                Ok(Some(bytes)) => {
+                                    if let Err(e) = sink.chunk(&bytes) {
+                                        return Err(ComponentError::fatal(format!("{method} {url}: {e}")));
+                                    }
+                                }
+                                Ok(None) => break Ok(()),
+                                Err(e) => break Err(e),
+                            }
+                        };
+                        match streamed {
+                            Ok(()) => return Ok(Answer { status, content_type, body: Vec::new() }),
+                            Err(e) => last = read_failed(&method, &url, &e),
                         }
-                        Ok(bytes) if status >= 500 || status == 429 => {
-                            let detail = String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).trim().to_string();
-                            last = format!("{method} {url}: HTTP {status}{}", if detail.is_empty() { String::new() } else { format!(": {detail}") });
+                    } else {
+                        match resp.bytes().await {
+                            Err(e) => last = read_failed(&method, &url, &e),
+                            Ok(bytes) if status >= 500 || status == 429 => {
+                                let detail = String::from_utf8_lossy(&bytes[..bytes.len().min(300)]).trim().to_string();
+                                last = format!("{method} {url}: HTTP {status}{}", if detail.is_empty() { String::new() } else { format!(": {detail}") });
+                            }
+                            // Takes the buffer over where reqwest's is not shared (a screenshot is tens of MB).
+                            Ok(bytes) => return Ok(Answer { status, content_type, body: Vec::from(bytes) }),
                         }
-                        // Takes the buffer over where reqwest's is not shared (a screenshot is tens of MB).
-                        Ok(bytes) => return Ok(Answer { status, content_type, body: Vec::from(bytes) }),
                     }
                 }
             }
@@ -171,7 +216,26 @@ impl ServerClient {
 
     /// `request` that insists on a 2xx answer.
     pub async fn ok(&self, method: reqwest::Method, route: &str, query: &[(&str, String)], body: &Body, timeout: Duration) -> Result<Answer, ComponentError> {
-        let answer = self.request(method.clone(), route, query, body, timeout).await?;
+        self.ok_reading(method, route, query, body, timeout, Read::Collect).await
+    }
+
+    /// GET `route`, insisting on a 2xx answer, handing its body to `sink` as it arrives (told to
+    /// restart on every try, so a retried answer is read afresh): a large answer is never held
+    /// whole.
+    pub async fn get_streamed(&self, route: &str, query: &[(&str, String)], timeout: Duration, sink: &mut dyn BodySink) -> Result<(), ComponentError> {
+        self.ok_reading(reqwest::Method::GET, route, query, &Body::Empty, timeout, Read::Stream(sink)).await.map(|_| ())
+    }
+
+    async fn ok_reading(
+        &self,
+        method: reqwest::Method,
+        route: &str,
+        query: &[(&str, String)],
+        body: &Body,
+        timeout: Duration,
+        read: Read<'_>,
+    ) -> Result<Answer, ComponentError> {
+        let answer = self.request_reading(method.clone(), route, query, body, timeout, read).await?;
         if !(200..300).contains(&answer.status) {
             let detail = answer.text();
             let detail = detail.trim();
@@ -199,6 +263,10 @@ impl ServerClient {
     pub async fn post_json(&self, route: &str, query: &[(&str, String)], body: &Body, timeout: Duration) -> Result<Value, ComponentError> {
         self.ok(reqwest::Method::POST, route, query, body, timeout).await?.json(route)
     }
+}
+
+fn read_failed(method: &reqwest::Method, url: &str, e: &reqwest::Error) -> String {
+    format!("{method} {url}: reading the answer failed ({})", if e.is_timeout() { "timed out" } else { "connection lost" })
 }
 
 fn truncate(s: &str, n: usize) -> &str {
@@ -271,6 +339,50 @@ mod tests {
         let v = c.get_json("/x", &[], Duration::from_millis(300)).await.unwrap();
         assert_eq!(v["ok"], true);
         assert_eq!(server.await.unwrap(), 1, "one connection was left hanging and timed out");
+    }
+
+    /// Collects what it is fed, counting restarts; refuses a chunk containing `!`.
+    #[derive(Default)]
+    struct Collected {
+        restarts: usize,
+        bytes: Vec<u8>,
+    }
+
+    impl BodySink for Collected {
+        fn restart(&mut self) {
+            self.restarts += 1;
+            self.bytes.clear();
+        }
+
+        fn chunk(&mut self, bytes: &[u8]) -> Result<(), String> {
+            if bytes.contains(&b'!') {
+                return Err("a refused chunk".into());
+            }
+            self.bytes.extend_from_slice(bytes);
+            Ok(())
+        }
+    }
+
+    #[tokio::test]
+    async fn a_streamed_answer_cut_off_is_read_afresh_on_the_retry() {
+        // The first answer promises 12 bytes and the connection closes after 5.
+        const CUT: &str = "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\ncontent-length: 12\r\nconnection: close\r\n\r\n{\"ok\"";
+        let (url, _server) = serve(vec![Some(CUT), Some(E500), Some(OK)]).await;
+        let c = ServerClient::new(&url, fast()).unwrap();
+        let mut sink = Collected::default();
+        c.get_streamed("/screenshot", &[], Duration::from_millis(300), &mut sink).await.unwrap();
+        assert_eq!(String::from_utf8_lossy(&sink.bytes), "{\"ok\": true}", "only the whole answer's bytes, once");
+        assert_eq!(sink.restarts, 2, "the cut answer and the whole one (the 500 is not streamed)");
+
+        // A chunk the sink refuses fails the request at once, without a retry.
+        const BANG: &str = "HTTP/1.1 200 OK\r\ncontent-length: 3\r\nconnection: close\r\n\r\nno!";
+        let (url, _server) = serve(vec![Some(BANG), Some(OK)]).await;
+        let c = ServerClient::new(&url, fast()).unwrap();
+        let mut sink = Collected::default();
+        let e = c.get_streamed("/screenshot", &[], Duration::from_millis(300), &mut sink).await.unwrap_err();
+        assert_eq!(e.class, harness::ErrorClass::Fatal);
+        assert!(e.message.contains("/screenshot") && e.message.contains("a refused chunk"), "{}", e.message);
+        assert_eq!(sink.restarts, 1);
     }
 
     #[tokio::test]

@@ -109,6 +109,10 @@ impl std::fmt::Debug for AndroidWorldProvider {
 
 const CALL: Duration = Duration::from_secs(120);
 
+/// RGB bytes of a frame of AndroidWorld's emulator (a Pixel 6, 1080x2400): the frame buffer
+/// starts at this, so that it rarely grows while an answer streams in.
+const PIXEL_6_FRAME_BYTES: usize = 1080 * 2400 * 3;
+
 /// `/suite/reinitialize` on `client`, then the suite's tasks and instance counts.
 async fn suite(client: &ServerClient, config: &AndroidWorldConfig) -> Result<Vec<(String, u32)>, ComponentError> {
     client.get_json("/health", &[], Duration::from_secs(30)).await?;
@@ -268,11 +272,12 @@ impl AndroidWorldEnv {
 
     async fn observe(&mut self, instruction: String) -> Result<Observation, ComponentError> {
         let client = self.client();
-        let r = client.get("/screenshot", &[("wait_to_stabilize", "false".into())], CALL).await;
-        let answer = self.lease.watch(r)?;
+        // Read as it arrives: the frame is a quarter of the answer's tens of MB.
+        let mut reader = pixels::PixelReader::with_capacity(PIXEL_6_FRAME_BYTES);
+        let r = client.get_streamed("/screenshot", &[("wait_to_stabilize", "false".into())], CALL, &mut reader).await;
+        self.lease.watch(r)?;
+        let frame = reader.finish().map_err(|e| ComponentError::fatal(format!("GET {}/screenshot: {e}", client.base())))?;
         use harness::cpu_stages::{measure, Stage};
-        let frame = measure(Stage::ScreenshotDecode, || pixels::parse(&answer.body))
-            .map_err(|e| ComponentError::fatal(format!("GET {}/screenshot: {e}", client.base())))?;
         let png = measure(Stage::ScreenshotEncode, || pixels::to_png(&frame)).map_err(|e| ComponentError::fatal(e.to_string()))?;
         let size = Size { width: frame.width, height: frame.height };
         // The server exposes no UI elements (its StateResponse is unused).

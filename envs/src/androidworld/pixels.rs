@@ -20,89 +20,176 @@ pub struct Frame {
 
 /// Parse the answer body.
 pub fn parse(body: &[u8]) -> Result<Frame, PixelError> {
-    let key = memchr::memmem::find(body, b"\"pixels\"").ok_or_else(|| PixelError("the answer has no `pixels` field".into()))?;
-    let mut i = key + b"\"pixels\"".len();
-    while i < body.len() && (body[i].is_ascii_whitespace() || body[i] == b':') {
-        i += 1;
+    let mut reader = PixelReader::with_capacity(body.len() / 4);
+    reader.feed(body)?;
+    reader.finish()
+}
+
+/// Reads the answer as its bytes arrive ([`PixelReader::feed`] each chunk, then
+/// [`PixelReader::finish`]), so that only the frame is held, never the tens of MB of text.
+#[derive(Debug, Default)]
+pub struct PixelReader {
+    /// Bytes before the `pixels` list, held until its opening bracket is seen.
+    head: Vec<u8>,
+    started: bool,
+    finished: bool,
+    /// Bytes fed before the current chunk (for error positions).
+    offset: usize,
+    rgb: Vec<u8>,
+    depth: usize,
+    width: usize,
+    height: usize,
+    row_pixels: usize,
+    channels: usize,
+    value: Option<u32>,
+}
+
+impl PixelReader {
+    /// A reader whose frame buffer starts at `bytes` (a quarter of the answer's length fits).
+    pub fn with_capacity(bytes: usize) -> PixelReader {
+        PixelReader { rgb: Vec::with_capacity(bytes), ..PixelReader::default() }
     }
-    if body.get(i) != Some(&b'[') {
-        return Err(PixelError("`pixels` is not a list".into()));
-    }
-    let mut rgb: Vec<u8> = Vec::with_capacity(body.len() / 4);
-    let mut depth = 0usize;
-    let (mut width, mut height) = (0usize, 0usize);
-    let mut row_pixels = 0usize;
-    let mut channels = 0usize;
-    let mut value: Option<u32> = None;
-    let err = |at: usize, what: &str| PixelError(format!("byte {at}: {what}"));
-    while i < body.len() {
-        // Nearly every byte is inside a pixel written compactly (`[r,g,b]`, as FastAPI writes
-        // numpy's lists): read those whole; anything else goes through the general scan below.
-        if depth == 2 && body[i] == b'[' {
-            if let Some((pixel, next)) = compact_pixel(body, i) {
-                rgb.extend_from_slice(&pixel);
-                row_pixels += 1;
-                i = next;
-                continue;
-            }
+
+    /// Read the next chunk of the answer.
+    pub fn feed(&mut self, chunk: &[u8]) -> Result<(), PixelError> {
+        if self.finished {
+            return Ok(());
         }
-        let b = body[i];
-        match b {
-            b'0'..=b'9' => {
-                let v = value.unwrap_or(0) * 10 + u32::from(b - b'0');
-                if v > 255 {
-                    return Err(err(i, "a channel value above 255"));
-                }
-                value = Some(v);
-            }
-            b',' | b']' | b' ' | b'\n' | b'\r' | b'\t' => {
-                if let Some(v) = value.take() {
-                    if depth != 3 {
-                        return Err(err(i, "a number outside a pixel"));
-                    }
-                    rgb.push(v as u8);
-                    channels += 1;
-                }
-                if b == b']' {
-                    match depth {
-                        3 => {
-                            if channels != 3 {
-                                return Err(err(i, &format!("a pixel with {channels} channels (expected r, g, b)")));
-                            }
-                            channels = 0;
-                            row_pixels += 1;
-                        }
-                        2 => {
-                            if height == 0 {
-                                width = row_pixels;
-                            } else if row_pixels != width {
-                                return Err(err(i, &format!("row {height} has {row_pixels} pixels, row 0 has {width}")));
-                            }
-                            height += 1;
-                            row_pixels = 0;
-                        }
-                        1 => {
-                            if width == 0 || height == 0 {
-                                return Err(PixelError("an empty frame".into()));
-                            }
-                            return Ok(Frame { width: width as u32, height: height as u32, rgb });
-                        }
-                        _ => return Err(err(i, "unbalanced brackets")),
-                    }
-                    depth -= 1;
-                }
-            }
-            b'[' => {
-                depth += 1;
-                if depth > 3 {
-                    return Err(err(i, "lists nested deeper than rows × pixels × channels"));
-                }
-            }
-            _ => return Err(err(i, &format!("unexpected {:?}", char::from(b)))),
+        if self.started {
+            let at = self.offset;
+            self.offset += chunk.len();
+            return self.scan(chunk, at);
         }
-        i += 1;
+        self.head.extend_from_slice(chunk);
+        let Some(key) = memchr::memmem::find(&self.head, b"\"pixels\"") else {
+            self.offset += chunk.len();
+            return Ok(());
+        };
+        let mut i = key + b"\"pixels\"".len();
+        while i < self.head.len() && (self.head[i].is_ascii_whitespace() || self.head[i] == b':') {
+            i += 1;
+        }
+        match self.head.get(i) {
+            None => {
+                self.offset += chunk.len();
+                Ok(())
+            }
+            Some(b'[') => {
+                self.started = true;
+                let head = std::mem::take(&mut self.head);
+                // `offset` counted the bytes of `head` fed before this chunk.
+                let head_start = self.offset + chunk.len() - head.len();
+                self.offset = head_start + head.len();
+                self.scan(&head[i..], head_start + i)
+            }
+            Some(_) => Err(PixelError("`pixels` is not a list".into())),
+        }
     }
-    Err(PixelError("the pixel list is cut short".into()))
+
+    /// The frame, once the whole answer was fed.
+    pub fn finish(self) -> Result<Frame, PixelError> {
+        if self.finished {
+            return Ok(Frame { width: self.width as u32, height: self.height as u32, rgb: self.rgb });
+        }
+        Err(PixelError(
+            if self.started {
+                "the pixel list is cut short"
+            } else if memchr::memmem::find(&self.head, b"\"pixels\"").is_some() {
+                "`pixels` is not a list"
+            } else {
+                "the answer has no `pixels` field"
+            }
+            .into(),
+        ))
+    }
+
+    /// Scan `body`, whose first byte is byte `offset` of the answer.
+    fn scan(&mut self, body: &[u8], offset: usize) -> Result<(), PixelError> {
+        let err = |at: usize, what: &str| PixelError(format!("byte {}: {what}", offset + at));
+        let mut i = 0;
+        while i < body.len() {
+            // Nearly every byte is inside a pixel written compactly (`[r,g,b]`, as FastAPI writes
+            // numpy's lists): read those whole; anything else (a pixel cut between two chunks
+            // included) goes through the general scan below.
+            if self.depth == 2 && body[i] == b'[' {
+                if let Some((pixel, next)) = compact_pixel(body, i) {
+                    self.rgb.extend_from_slice(&pixel);
+                    self.row_pixels += 1;
+                    i = next;
+                    continue;
+                }
+            }
+            let b = body[i];
+            match b {
+                b'0'..=b'9' => {
+                    let v = self.value.unwrap_or(0) * 10 + u32::from(b - b'0');
+                    if v > 255 {
+                        return Err(err(i, "a channel value above 255"));
+                    }
+                    self.value = Some(v);
+                }
+                b',' | b']' | b' ' | b'\n' | b'\r' | b'\t' => {
+                    if let Some(v) = self.value.take() {
+                        if self.depth != 3 {
+                            return Err(err(i, "a number outside a pixel"));
+                        }
+                        self.rgb.push(v as u8);
+                        self.channels += 1;
+                    }
+                    if b == b']' {
+                        match self.depth {
+                            3 => {
+                                if self.channels != 3 {
+                                    return Err(err(i, &format!("a pixel with {} channels (expected r, g, b)", self.channels)));
+                                }
+                                self.channels = 0;
+                                self.row_pixels += 1;
+                            }
+                            2 => {
+                                if self.height == 0 {
+                                    self.width = self.row_pixels;
+                                } else if self.row_pixels != self.width {
+                                    return Err(err(i, &format!("row {} has {} pixels, row 0 has {}", self.height, self.row_pixels, self.width)));
+                                }
+                                self.height += 1;
+                                self.row_pixels = 0;
+                            }
+                            1 => {
+                                if self.width == 0 || self.height == 0 {
+                                    return Err(PixelError("an empty frame".into()));
+                                }
+                                self.finished = true;
+                                return Ok(());
+                            }
+                            _ => return Err(err(i, "unbalanced brackets")),
+                        }
+                        self.depth -= 1;
+                    }
+                }
+                b'[' => {
+                    self.depth += 1;
+                    if self.depth > 3 {
+                        return Err(err(i, "lists nested deeper than rows × pixels × channels"));
+                    }
+                }
+                _ => return Err(err(i, &format!("unexpected {:?}", char::from(b)))),
+            }
+            i += 1;
+        }
+        Ok(())
+    }
+}
+
+impl crate::remote::BodySink for PixelReader {
+    fn restart(&mut self) {
+        let mut rgb = std::mem::take(&mut self.rgb);
+        rgb.clear();
+        *self = PixelReader { rgb, ..PixelReader::default() };
+    }
+
+    fn chunk(&mut self, bytes: &[u8]) -> Result<(), String> {
+        harness::cpu_stages::measure(harness::cpu_stages::Stage::ScreenshotDecode, || self.feed(bytes)).map_err(|e| e.to_string())
+    }
 }
 
 /// The pixel `[r,g,b]` starting at `at` (three values of one to three digits, no spaces), and the
@@ -213,6 +300,35 @@ mod tests {
             })
             .collect();
         assert_eq!(mixed.rgb, expected);
+    }
+
+    #[test]
+    fn an_answer_fed_in_pieces_reads_as_a_whole() {
+        let body = br#"{"pixels":[[[1,2,3],[40,50,60],[255,0,7]],[[9,8,7],[100,200,255],[0,0,0]]]}"#;
+        let whole = parse(body).unwrap();
+        // Every split point, including inside the key, a number and a pixel.
+        for cut in 0..=body.len() {
+            let mut reader = PixelReader::default();
+            reader.feed(&body[..cut]).unwrap();
+            reader.feed(&body[cut..]).unwrap();
+            assert_eq!(reader.finish().unwrap(), whole, "cut at {cut}");
+        }
+        // Byte by byte, and a fault's position counted from the answer's start.
+        let mut reader = PixelReader::default();
+        for b in body.iter() {
+            reader.feed(std::slice::from_ref(b)).unwrap();
+        }
+        assert_eq!(reader.finish().unwrap(), whole);
+        let bad = br#"{"pixels":[[[1,2,3],[4,5,6,7]]]}"#;
+        let direct = parse(bad).unwrap_err().to_string();
+        for cut in 0..=bad.len() {
+            let mut reader = PixelReader::default();
+            let e = reader.feed(&bad[..cut]).and_then(|()| reader.feed(&bad[cut..])).and_then(|()| reader.finish().map(|_| ())).unwrap_err();
+            assert_eq!(e.to_string(), direct, "cut at {cut}");
+        }
+        let mut cut_short = PixelReader::default();
+        cut_short.feed(&body[..body.len() - 3]).unwrap();
+        assert!(cut_short.finish().unwrap_err().to_string().contains("cut short"));
     }
 
     #[test]
