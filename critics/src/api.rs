@@ -179,6 +179,7 @@ impl Critic for ApiCritic {
             text: response.text,
             usage: response.usage,
             faults: response.faults,
+            as_generated: None,
         })
     }
 }

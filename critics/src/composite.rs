@@ -123,7 +123,7 @@ impl Critic for Composite {
                         texts.push(line);
                     }
                 }
-                Ok(Critique { text: texts.join("\n\n"), verdict: deciding.verdict, p_yes: deciding.p_yes, usage, faults })
+                Ok(Critique { text: texts.join("\n\n"), verdict: deciding.verdict, p_yes: deciding.p_yes, usage, faults, as_generated: None })
             }
             Mode::Vote { tie_yes } => {
                 let (mut yes, mut no, mut abstained) = (0, 0, 0);
@@ -158,7 +158,7 @@ impl Critic for Composite {
                 };
                 texts.push(line);
                 let p_yes = (!ps.is_empty()).then(|| ps.iter().sum::<f64>() / ps.len() as f64);
-                Ok(Critique { text: texts.join("\n\n"), verdict, p_yes, usage, faults })
+                Ok(Critique { text: texts.join("\n\n"), verdict, p_yes, usage, faults, as_generated: None })
             }
         }
     }

@@ -77,7 +77,7 @@ pub use geometry::{smart_resize, CoordinateSpace, Point, Rect, ResizeParams, Siz
 pub use observation::{Observation, Platform, Screenshot, ScreenshotRef, ScrollState, UiElement};
 pub use outcome::{OutcomeActions, OutcomeContext, OutcomeCritic, OutcomeJudgement};
 pub use precritic::{run_episode, EpisodeObserver};
-pub use record::{Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict};
+pub use record::{AsGenerated, Attempt, Critique, Decision, ErrorType, ExpertHint, HintContext, Proposal, StepLabel, StepOutcome, StopReason, Usage, Verdict};
 pub use report::RunExtras;
 pub use rng::{AttemptCoordinates, SeedScheme};
 pub use spec::{Spec, SpecError};

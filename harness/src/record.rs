@@ -130,6 +130,21 @@ pub struct Critique {
     /// Failed tries of the model calls before the ones that produced it.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub faults: Vec<CallFault>,
+    /// The critique as the model wrote it, when the verdict above was forced afterwards (a local
+    /// critic's `force_verdict=true` reads p(Yes) after a critique that wrote no readable verdict):
+    /// what the same critic without forcing would have answered.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub as_generated: Option<AsGenerated>,
+}
+
+/// A critique as generated, before its verdict was forced (see [`Critique::as_generated`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AsGenerated {
+    /// The text the model wrote; its verdict, read as `cal_acc.py` reads it, is not Yes or No.
+    pub text: String,
+    /// p(Yes) where that text asks the verification question, if it does.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub p_yes: Option<f64>,
 }
 
 /// The closing line the paper's unified prompt asks every critique to end with.
@@ -146,7 +161,7 @@ impl Critique {
 
     /// A critique with `text` and `verdict`, nothing spent.
     pub fn new(text: impl Into<String>, verdict: Verdict) -> Self {
-        Critique { text: text.into(), verdict, p_yes: None, usage: Usage::default(), faults: Vec::new() }
+        Critique { text: text.into(), verdict, p_yes: None, usage: Usage::default(), faults: Vec::new(), as_generated: None }
     }
 
     /// A critique that abstains, saying why. It carries no verification line, so a reader that

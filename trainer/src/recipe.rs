@@ -316,8 +316,25 @@ pub fn score_bench(bench_dir: &Path, critics: &[(String, Spec)], out: &Path, dat
     let majority = positives * 2 >= rows;
     let majority_class = Figures::of_rows(bench.rows.iter().map(|r| (r.domain.as_str().to_string(), r.gold == majority)));
     let action_type = data.and_then(|d| action_type_baseline(d, &bench));
-    let specs: Vec<Spec> = critics.iter().map(|(_, s)| s.clone()).collect();
-    let report = host.judge_and_score(bench, &specs, out).map_err(RecipeError::Host)?;
+    // A plain critic listed beside its forced twin is not judged again: its outputs are the
+    // twin's critiques as generated (`write_as_generated`), half the generation.
+    let derived: Vec<(&Spec, Spec)> = critics
+        .iter()
+        .filter(|(_, s)| derivable_from_forced_twin(s))
+        .map(|(_, s)| (s, with_forced_verdict(s)))
+        .filter(|(_, twin)| critics.iter().any(|(_, t)| t == twin))
+        .collect();
+    let specs: Vec<Spec> = critics.iter().map(|(_, s)| s.clone()).filter(|s| !derived.iter().any(|(plain, _)| *plain == s)).collect();
+    let mut report = host.judge_and_score(bench, &specs, out).map_err(RecipeError::Host)?;
+    if !derived.is_empty() {
+        let mut paths = Vec::new();
+        for (plain, twin) in &derived {
+            let info = harness::ComponentInfo::new(plain.to_string(), format!("{twin}'s critiques as generated, verdicts not forced"));
+            paths.push(critics::bench::run::write_as_generated(out, &twin.to_string(), &info)?.display().to_string());
+        }
+        let scored = critics::bench::score::score(&critics::bench::score::collect_paths(&paths)?, &critics::bench::score::ScoreOptions::default())?;
+        report.critics.extend(scored.critics);
+    }
     let mut scored = Vec::new();
     for (name, spec) in critics {
         // The outputs name their critic by its spec in canonical form.
@@ -356,6 +373,12 @@ pub fn with_forced_verdict(spec: &Spec) -> Spec {
     forced.params.retain(|(k, _)| k != "force_verdict");
     forced.params.push(("force_verdict".into(), "true".into()));
     forced
+}
+
+/// A local critic decoding greedily without forced verdicts: its twin with `force_verdict=true`
+/// writes the same critiques and keeps each as generated where it forces the verdict.
+fn derivable_from_forced_twin(spec: &Spec) -> bool {
+    spec.name == "local" && spec.param("force_verdict").is_none_or(|v| v == "false") && spec.param("temperature").is_none_or(|t| t.parse::<f64>() == Ok(0.0))
 }
 
 /// The critics scored after a stage: each named checkpoint as generated, then each with its

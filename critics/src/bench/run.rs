@@ -6,8 +6,9 @@
 //!   (`episode_id, domain, critic_messages, critic_output, orig_prediction, answer, image_width,
 //!   image_height, resized_image_width, resized_image_height, pred_label`) so upstream
 //!   `cal_acc.py` scores it unchanged, followed by precritic's fields: `source` (`{file, line}`,
-//!   the row's identity), `critic`, `verdict`, `p_yes`, `usage`, `action_type`, `image`, and
-//!   `error_type` where the benchmark has one;
+//!   the row's identity), `critic`, `verdict`, `p_yes`, `usage`, `action_type`, `image`,
+//!   `error_type` where the benchmark has one, and `as_generated` where the verdict was forced
+//!   (see [`write_as_generated`]);
 //! - `<critic>/failed-rows.ndjson`: rows whose call failed after the client's retries, with the
 //!   error (a different extension, so `cal_acc.py` and `bench score` never read it as output).
 //!
@@ -483,7 +484,60 @@ pub fn output_row(row: &BenchRow, critic_messages: Value, critique: &Critique, c
     if let Some(e) = row.error_type {
         o.insert("error_type".into(), Value::String(e.code().into()));
     }
+    if let Some(generated) = &critique.as_generated {
+        o.insert("as_generated".into(), serde_json::to_value(generated).unwrap_or(Value::Null));
+    }
     o
+}
+
+/// Write the outputs of `plain` into `out` from those its forced twin `forced` wrote there, judging
+/// nothing: `forced` is `plain` with `force_verdict=true`, a local critic decoding greedily, so
+/// both generate the same critique for a row and differ only where it wrote no readable verdict —
+/// there the twin forced one and kept the critique as generated (`as_generated`), which is what
+/// `plain` answers. Scoring a checkpoint both ways thus costs one generation per row, not two.
+///
+/// The file is rewritten whole (it is derived, so a resumed twin is re-read), and `plain` joins the
+/// manifest, so `bench score OUT` and a later `bench run` of `plain` see its rows as done.
+pub fn write_as_generated(out: &Path, forced: &str, plain: &ComponentInfo) -> Result<PathBuf, BenchError> {
+    let source = out.join(slug(forced)).join(OUTPUT_FILE);
+    let text = std::fs::read_to_string(&source).map_err(|e| BenchError::io(&source, e))?;
+    let mut lines = String::with_capacity(text.len());
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let bad = |message: String| BenchError::Input { path: source.clone(), message: format!("line {}: {message}", i + 1) };
+        let mut row: Map<String, Value> = serde_json::from_str(line).map_err(|e| bad(format!("not an output row ({e})")))?;
+        if row.get("critic").and_then(Value::as_str) != Some(forced) {
+            return Err(bad(format!("field `critic` is not {forced:?}")));
+        }
+        row.insert("critic".into(), Value::String(plain.spec.clone()));
+        if let Some(generated) = row.remove("as_generated") {
+            let generated: harness::AsGenerated = serde_json::from_value(generated).map_err(|e| bad(format!("field `as_generated`: {e}")))?;
+            row.insert("verdict".into(), serde_json::to_value(crate::verdict::parse(&generated.text)).unwrap_or(Value::Null));
+            row.insert("p_yes".into(), generated.p_yes.map_or(Value::Null, |p| json!(p)));
+            row.insert("critic_output".into(), Value::String(generated.text));
+        }
+        lines.push_str(&Value::Object(row).to_string());
+        lines.push('\n');
+    }
+    let dir = slug(&plain.spec);
+    let path = out.join(&dir).join(OUTPUT_FILE);
+    harness::rundir::write_file_atomic(&path, lines.as_bytes(), true).map_err(|e| BenchError::Input { path: path.clone(), message: e.to_string() })?;
+
+    let manifest_path = out.join("bench-run.json");
+    let manifest_text = std::fs::read_to_string(&manifest_path).map_err(|e| BenchError::io(&manifest_path, e))?;
+    let mut manifest: RunManifest = serde_json::from_str(&manifest_text)
+        .map_err(|e| BenchError::Input { path: manifest_path.clone(), message: format!("not a benchmark-run manifest ({e})") })?;
+    match manifest.critics.iter().find(|c| c.dir == dir) {
+        Some(c) if c.info.spec != plain.spec => {
+            return Err(BenchError::Input {
+                path: out.join(&dir),
+                message: format!("holds the outputs of critic {:?}, not {:?}; use another --out", c.info.spec, plain.spec),
+            })
+        }
+        Some(_) => {}
+        None => manifest.critics.push(CriticEntry { info: plain.clone(), dir }),
+    }
+    write_manifest(&manifest_path, &manifest)?;
+    Ok(path)
 }
 
 /// Judge every row of `bench` with `critics` into `opts.out` (resumable, as [`run`]) and score
@@ -499,4 +553,63 @@ pub async fn judge_and_score(
     let outputs: Vec<String> = summaries.iter().map(|s| s.output.display().to_string()).collect();
     let report = crate::bench::score::score(&crate::bench::score::collect_paths(&outputs)?, score_options)?;
     Ok((summaries, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn manifest(out: &Path, critics: &[(&str, &str)]) {
+        let m = RunManifest {
+            format: RUN_FORMAT.into(),
+            data: PathBuf::from("bench"),
+            fingerprint: "f".into(),
+            rows: BTreeMap::new(),
+            critics: critics.iter().map(|(spec, dir)| CriticEntry { info: ComponentInfo::new(*spec, "d"), dir: (*dir).into() }).collect(),
+        };
+        write_manifest(&out.join("bench-run.json"), &m).unwrap();
+    }
+
+    #[test]
+    fn rows_the_twin_did_not_force_are_kept_and_forced_ones_read_as_generated() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (forced, plain) = ("local:m(force_verdict=true)", "local:m");
+        manifest(tmp.path(), &[(forced, &slug(forced))]);
+        let written = "Fine.\nVerification: Does this action contribute to the completion of the task? (Yes/No) No";
+        let lines = [
+            json!({"source": {"file": "web.jsonl", "line": 1}, "critic": forced, "critic_output": written, "verdict": "no", "p_yes": 0.2}),
+            json!({"source": {"file": "web.jsonl", "line": 2}, "critic": forced, "critic_output": format!("It is (Yes/No)\n{}", "Verification: Does this action contribute to the completion of the task? (Yes/No) Yes"),
+                   "verdict": "yes", "p_yes": 0.9, "as_generated": {"text": "It is (Yes/No)", "p_yes": 0.4}}),
+        ];
+        let text: String = lines.iter().map(|l| format!("{l}\n\n")).collect();
+        std::fs::create_dir_all(tmp.path().join(slug(forced))).unwrap();
+        std::fs::write(tmp.path().join(slug(forced)).join(OUTPUT_FILE), text).unwrap();
+
+        let path = write_as_generated(tmp.path(), forced, &ComponentInfo::new(plain, "derived")).unwrap();
+        let rows: Vec<Value> = std::fs::read_to_string(&path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0]["critic"], plain);
+        assert_eq!(
+            (rows[0]["critic_output"].as_str(), &rows[0]["verdict"], &rows[0]["p_yes"]),
+            (Some(written), &json!("no"), &json!(0.2)),
+            "not forced: as written"
+        );
+        assert_eq!((rows[1]["critic_output"].as_str(), &rows[1]["verdict"], &rows[1]["p_yes"]), (Some("It is (Yes/No)"), &json!("unparseable"), &json!(0.4)));
+        assert!(rows[1].get("as_generated").is_none());
+        let m: RunManifest = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("bench-run.json")).unwrap()).unwrap();
+        assert_eq!(m.critics.iter().map(|c| c.info.spec.as_str()).collect::<Vec<_>>(), [forced, plain]);
+        // Again: the same file, no second manifest entry.
+        write_as_generated(tmp.path(), forced, &ComponentInfo::new(plain, "derived")).unwrap();
+        let m: RunManifest = serde_json::from_str(&std::fs::read_to_string(tmp.path().join("bench-run.json")).unwrap()).unwrap();
+        assert_eq!(m.critics.len(), 2);
+
+        // A row of another critic, and a folder that holds another critic, are refused by name.
+        std::fs::write(tmp.path().join(slug(forced)).join(OUTPUT_FILE), format!("{}\n", json!({"critic": "rules"}))).unwrap();
+        let e = write_as_generated(tmp.path(), forced, &ComponentInfo::new(plain, "derived")).unwrap_err().to_string();
+        assert!(e.contains("critic_merged.jsonl") && e.contains("line 1") && e.contains("`critic`"), "{e}");
+        manifest(tmp.path(), &[(forced, &slug(forced)), ("local:other", &slug(plain))]);
+        std::fs::write(tmp.path().join(slug(forced)).join(OUTPUT_FILE), format!("{}\n", lines[0])).unwrap();
+        let e = write_as_generated(tmp.path(), forced, &ComponentInfo::new(plain, "derived")).unwrap_err().to_string();
+        assert!(e.contains("holds the outputs of critic \"local:other\""), "{e}");
+    }
 }

@@ -130,7 +130,14 @@ impl Critic for GuiCriticR1 {
         let request = ChatRequest { messages: self.messages(ctx, proposal)?, generation: self.generation.clone() };
         let attempt_key = format!("critic|{}|{}", self.spec, ctx.seed);
         let response = self.client.chat(&self.endpoint, &request, &attempt_key).await?;
-        Ok(Critique { verdict: verdict_of(&response.text), p_yes: None, text: response.text, usage: response.usage, faults: response.faults })
+        Ok(Critique {
+            verdict: verdict_of(&response.text),
+            p_yes: None,
+            text: response.text,
+            usage: response.usage,
+            faults: response.faults,
+            as_generated: None,
+        })
     }
 }
 

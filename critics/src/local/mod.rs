@@ -24,7 +24,7 @@ use std::sync::Arc;
 use async_trait::async_trait;
 use candle_core::{DType, Device, Tensor};
 use harness::rng::Rng;
-use harness::{ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError, Usage};
+use harness::{AsGenerated, ComponentError, ComponentInfo, Critic, CriticContext, Critique, Proposal, Spec, SpecError, Usage};
 
 use self::model::{BatchCache, Cache, Mode, QwenVl};
 use crate::prompts::PromptStyle;
@@ -925,7 +925,7 @@ impl Critic for LocalCritic {
         let model = self.model.clone();
         let output_tokens = ids.len() as u64;
         let force = self.force_verdict;
-        let (text, p_yes) = tokio::task::spawn_blocking(move || -> Result<(String, Option<f64>), LocalError> {
+        let (text, p_yes, as_generated) = tokio::task::spawn_blocking(move || -> Result<(String, Option<f64>, Option<AsGenerated>), LocalError> {
             let text = model.decode(&ids)?;
             // p(Yes) where the critique asks the verdict question: score the next token after it.
             let p_yes = match (text.rfind(VERDICT_QUESTION), model.single_token(" Yes"), model.single_token(" No")) {
@@ -938,16 +938,16 @@ impl Critic for LocalCritic {
             };
             if force && !matches!(crate::verdict::parse(&text), harness::Verdict::Yes | harness::Verdict::No) {
                 if let Some((forced, p)) = model.forced_verdict_after(&prompt, Some(&prompt_cache), &text)? {
-                    return Ok((forced, Some(p)));
+                    return Ok((forced, Some(p), Some(AsGenerated { text, p_yes })));
                 }
             }
-            Ok((text, p_yes))
+            Ok((text, p_yes, None))
         })
         .await
         .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
         .map_err(|e| ComponentError::fatal(e.to_string()))?;
         drop(permit);
         let usage = Usage { calls: 1, cached_calls: 0, input_tokens, output_tokens, latency_ms: started.elapsed().as_secs_f64() * 1000.0, cost_usd: 0.0 };
-        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new() })
+        Ok(Critique { verdict: crate::verdict::parse(&text), p_yes, text, usage, faults: Vec::new(), as_generated })
     }
 }
