@@ -19,7 +19,7 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("{}: {}", task.id, obs.instruction);
         for step in 0..task.max_steps.unwrap_or(15) {
             let path = out.join(format!("{}-s{seed}-{step:02}.png", task.id));
-            std::fs::write(&path, obs.screenshot.png()?)?;
+            std::fs::write(&path, &*obs.screenshot.png()?)?;
             let Some(action) = env.expert_action() else { break };
             println!("  {step:2} {action}");
             let t = env.step(&action).await?;

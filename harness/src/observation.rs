@@ -102,6 +102,9 @@ enum ScreenshotData {
     Png(Arc<[u8]>),
     /// The pixels were let go: the screenshot left the history window every component reads.
     Released,
+    /// The PNG is in a file (the run directory's copy), read again on each use: a history
+    /// screenshot the agent still reads costs no memory between its uses.
+    Stored(std::path::PathBuf),
     Scene {
         kind: &'static str,
         scene: Vec<u8>,
@@ -164,20 +167,51 @@ impl Screenshot {
         Screenshot { id: self.id.clone(), id_hashes_png: self.id_hashes_png, size: self.size, data: shared(ScreenshotData::Released) }
     }
 
+    /// The same screenshot reading its PNG from `path` (where it was stored, byte for byte) on
+    /// each use instead of holding it, with the images prepared from it that do not carry those
+    /// bytes (a resized JPEG stays prepared; the PNG as it came is read again when sent). For
+    /// history screenshots between their uses; a screenshot without its own PNG bytes under their
+    /// hash (a scene, a released one, one under a recorded id) stays as it is.
+    pub fn stored_at(&self, path: std::path::PathBuf) -> Screenshot {
+        if !matches!(self.data.content, ScreenshotData::Png(_)) || !self.id_hashes_png {
+            return self.clone();
+        }
+        let memo = self.data.prepared.lock().unwrap_or_else(|p| p.into_inner());
+        let kept =
+            memo.iter().filter(|p| !self.carries_own_bytes(&p.image)).map(|p| Prepared { policy: p.policy, image: p.image.clone(), used: p.used }).collect();
+        let data = Arc::new(Shared { content: ScreenshotData::Stored(path), prepared: Mutex::new(kept) });
+        Screenshot { id: self.id.clone(), id_hashes_png: self.id_hashes_png, size: self.size, data }
+    }
+
+    /// True for a [`Screenshot::stored_at`] one.
+    pub fn is_stored(&self) -> bool {
+        matches!(self.data.content, ScreenshotData::Stored(_))
+    }
+
+    /// `image` is this screenshot's PNG as it came (sent unchanged).
+    fn carries_own_bytes(&self, image: &ImageData) -> bool {
+        self.id_hashes_png && image.sha256 == *self.id
+    }
+
     /// True for a [`Screenshot::released`] one.
     pub fn is_released(&self) -> bool {
         matches!(self.data.content, ScreenshotData::Released)
     }
 
-    /// The PNG bytes, rendering the scene on first call.
-    pub fn png(&self) -> Result<&[u8], String> {
-        self.png_arc().map(|b| &**b)
-    }
-
-    /// [`Screenshot::png`], shared rather than borrowed (an image that sends the bytes as they
-    /// are holds these, not a copy).
-    pub fn png_shared(&self) -> Result<Arc<[u8]>, String> {
-        self.png_arc().cloned()
+    /// The PNG bytes, rendering the scene on first call (or reading a stored screenshot's file),
+    /// shared: an image that sends the bytes as they are holds these, not a copy.
+    pub fn png(&self) -> Result<Arc<[u8]>, String> {
+        match &self.data.content {
+            ScreenshotData::Png(b) => Ok(b.clone()),
+            ScreenshotData::Released => {
+                Err(format!("screenshot {} was released from memory: it is older than the history screenshots the agent and critic said they read", self.id))
+            }
+            ScreenshotData::Stored(path) => std::fs::read(path).map(Arc::from).map_err(|e| format!("screenshot {}: reading {}: {e}", self.id, path.display())),
+            ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene).map(Arc::from)) {
+                Ok(b) => Ok(b.clone()),
+                Err(e) => Err(e.clone()),
+            },
+        }
     }
 
     /// Hex SHA-256 of [`Screenshot::png`]: the id itself for a captured screenshot.
@@ -185,26 +219,13 @@ impl Screenshot {
         if self.id_hashes_png {
             return Ok(self.id.to_string());
         }
-        self.png().map(hex_sha256)
-    }
-
-    fn png_arc(&self) -> Result<&Arc<[u8]>, String> {
-        match &self.data.content {
-            ScreenshotData::Png(b) => Ok(b),
-            ScreenshotData::Released => {
-                Err(format!("screenshot {} was released from memory: it is older than the history screenshots the agent and critic said they read", self.id))
-            }
-            ScreenshotData::Scene { scene, render, png, .. } => match png.get_or_init(|| render(scene).map(Arc::from)) {
-                Ok(b) => Ok(b),
-                Err(e) => Err(e.clone()),
-            },
-        }
+        self.png().map(|b| hex_sha256(&b))
     }
 
     /// True when the pixels exist already (captured, or rendered earlier).
     pub fn is_rendered(&self) -> bool {
         match &self.data.content {
-            ScreenshotData::Png(_) => true,
+            ScreenshotData::Png(_) | ScreenshotData::Stored(_) => true,
             ScreenshotData::Released => false,
             ScreenshotData::Scene { png, .. } => matches!(png.get(), Some(Ok(_))),
         }
@@ -213,7 +234,7 @@ impl Screenshot {
     /// The scene kind and description, for screenshots that were described rather than captured.
     pub fn scene(&self) -> Option<(&'static str, &[u8])> {
         match &self.data.content {
-            ScreenshotData::Png(_) | ScreenshotData::Released => None,
+            ScreenshotData::Png(_) | ScreenshotData::Released | ScreenshotData::Stored(_) => None,
             ScreenshotData::Scene { kind, scene, .. } => Some((kind, scene)),
         }
     }
@@ -230,8 +251,11 @@ impl Screenshot {
             hit.used = true;
             return Ok(hit.image.clone());
         }
-        let image = prepare(self.png().map_err(E::from)?)?;
-        memo.push(Prepared { policy, image: image.clone(), used: true });
+        let image = prepare(&self.png().map_err(E::from)?)?;
+        // A stored screenshot's own bytes are read again next time rather than held.
+        if !(self.is_stored() && self.carries_own_bytes(&image)) {
+            memo.push(Prepared { policy, image: image.clone(), used: true });
+        }
         Ok(image)
     }
 
@@ -406,7 +430,7 @@ mod tests {
         assert_eq!(a.id(), b.id());
         assert_ne!(a.id(), c.id());
         assert!(!a.is_rendered());
-        assert_eq!(a.png().unwrap(), b"abc");
+        assert_eq!(&*a.png().unwrap(), b"abc");
         assert!(a.is_rendered());
         let bad = Screenshot::from_scene("test-v1", b"bad".to_vec(), Size::new(2, 2), fake_render);
         assert!(bad.png().is_err());
@@ -418,5 +442,39 @@ mod tests {
         let s = Screenshot::from_png(b"png".to_vec(), Size::new(1, 1));
         assert_eq!(s.id(), hex_sha256(b"png"));
         assert_eq!(s.id().len(), 64);
+    }
+
+    #[test]
+    fn a_stored_screenshot_reads_its_file_on_each_use_and_keeps_only_images_made_from_it() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("shot.png");
+        std::fs::write(&path, b"png").unwrap();
+        let shot = Screenshot::from_png(b"png".to_vec(), Size::new(1, 1));
+        let own = |png: &[u8]| Ok::<_, String>(ImageData::new("image/png", Arc::from(png), hex_sha256(png), Size::new(1, 1)));
+        let small = |_: &[u8]| Ok::<_, String>(ImageData::new("image/jpeg", Arc::from(&b"jpg"[..]), hex_sha256(b"jpg"), Size::new(1, 1)));
+        shot.prepared(ImagePolicy::NATIVE_PNG, own).unwrap();
+        shot.prepared(ImagePolicy::OS_ORACLE_API, small).unwrap();
+        assert_eq!(shot.prepared_count(), 2);
+
+        let stored = shot.stored_at(path.clone());
+        assert!(stored.is_stored() && stored.is_rendered() && !shot.is_stored());
+        assert_eq!((stored.id(), stored.size(), stored.png_sha256().unwrap()), (shot.id(), shot.size(), shot.id().to_string()));
+        assert_eq!(stored.prepared_count(), 1, "the resized image stays, the PNG as it came is read again");
+        assert_eq!(&*stored.prepared(ImagePolicy::OS_ORACLE_API, |_| Err("prepared again".to_string())).unwrap().bytes, b"jpg");
+        assert_eq!(&*stored.prepared(ImagePolicy::NATIVE_PNG, own).unwrap().bytes, b"png");
+        assert_eq!(stored.prepared_count(), 1, "its own bytes are not held after a use");
+        // Read from the file, not from memory: another file content shows, a missing file errors.
+        std::fs::write(&path, b"other").unwrap();
+        assert_eq!(&*stored.png().unwrap(), b"other");
+        std::fs::remove_file(&path).unwrap();
+        let e = stored.png().unwrap_err();
+        assert!(e.contains(shot.id()) && e.contains("shot.png"), "{e}");
+
+        // Nothing of its own to read back: a scene, a released one, one under a recorded id.
+        let scene = Screenshot::from_scene("test-v1", b"abc".to_vec(), Size::new(2, 2), fake_render);
+        let renamed = Screenshot::from_png(b"png".to_vec(), Size::new(1, 1)).with_recorded_id(&"0".repeat(64));
+        for s in [scene, shot.released(), renamed] {
+            assert!(!s.stored_at(path.clone()).is_stored());
+        }
     }
 }

@@ -26,7 +26,7 @@ use crate::component::{ComponentError, TaskInfo};
 pub use crate::episode::{
     AllRejectedPolicy, CriticErrorPolicy, EpisodeError, EpisodeSummary, FailedRole, LoopConfig, StepDecision, UnparseableVerdictPolicy, DEFAULT_MAX_STEPS,
 };
-use crate::observation::Observation;
+use crate::observation::{Observation, Screenshot};
 use crate::privilege;
 use crate::record::{Attempt, Critique, Decision, Proposal, StepOutcome, StopReason, Usage, Verdict};
 use crate::rng::AttemptCoordinates;
@@ -47,6 +47,12 @@ pub trait EpisodeObserver: Send {
 
     /// The step's decision, before the action executes.
     async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError>;
+
+    /// `screenshot` reading its pixels back from where this observer stored them, byte for
+    /// byte, if it did: the loop holds the history's screenshots that way between their uses.
+    fn stored_copy(&self, _screenshot: &Screenshot) -> Option<Screenshot> {
+        None
+    }
 }
 
 /// Everything one episode needs besides the environment.
@@ -221,6 +227,13 @@ pub async fn run_episode(
         let keep = agent.history_screenshots().max(critic.history_screenshots());
         if let Some(old) = history.len().checked_sub(keep.saturating_add(1)).and_then(|i| history.get_mut(i)) {
             old.screenshot = old.screenshot.released();
+        }
+        // The one just pushed is read back from the run directory from now on (its PNG is there
+        // already): a window of full-size screenshots per episode is not held in memory.
+        if let Some(entry) = history.last_mut().filter(|e| !e.screenshot.is_released()) {
+            if let Some(stored) = observer.stored_copy(&entry.screenshot) {
+                entry.screenshot = stored;
+            }
         }
         // And the window's screenshots keep only the images asked for during this step (the one
         // just pushed keeps all it was prepared as; from the next step on, what history needs).

@@ -321,11 +321,21 @@ impl RunDir {
                 let path = self.image_path(id);
                 if self.first_time(&format!("image:{id}"), &path)? {
                     let png = shot.png().map_err(|e| Error::Serialize(format!("rendering screenshot {id}: {e}")))?;
-                    self.write_renamed(&path, png, false)?;
+                    self.write_renamed(&path, &png, false)?;
                 }
             }
         }
         Ok(())
+    }
+
+    /// `shot` reading its PNG from this directory's copy ([`Screenshot::stored_at`]), when
+    /// [`RunDir::store_screenshot`] stored its pixels here (not only its scene).
+    pub fn stored_copy(&self, shot: &Screenshot) -> Option<Screenshot> {
+        if shot.scene().is_some() {
+            return None;
+        }
+        let path = self.image_path(shot.id());
+        path.is_file().then(|| shot.stored_at(path))
     }
 
     /// Store an element list and return its content id.

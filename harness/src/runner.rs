@@ -20,7 +20,7 @@ use crate::component::{ComponentError, ErrorClass, TaskInfo};
 use crate::error::Error;
 use crate::journal::{CellKey, CellStatus, Durability, Event, Journal, RoleUsage, RunStop};
 use crate::limits::{bounded, cuts_in_flight, Monitor, RunLimits, TimedEnvironment};
-use crate::observation::Observation;
+use crate::observation::{Observation, Screenshot};
 use crate::precritic::{run_episode, EpisodeError, EpisodeObserver, EpisodeSetup, FailedRole, LoopConfig, StepDecision};
 use crate::record::Attempt;
 use crate::rundir::{Invocation, Manifest, RunDir};
@@ -192,6 +192,10 @@ fn journal_err(e: Error) -> ComponentError {
 
 #[async_trait]
 impl EpisodeObserver for JournalObserver<'_> {
+    fn stored_copy(&self, screenshot: &Screenshot) -> Option<Screenshot> {
+        self.dir.stored_copy(screenshot)
+    }
+
     async fn observation(&mut self, step: usize, observation: &Observation) -> Result<(), ComponentError> {
         self.step = step;
         self.dir.store_screenshot(&observation.screenshot, self.render).map_err(journal_err)?;

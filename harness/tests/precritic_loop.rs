@@ -545,3 +545,74 @@ async fn history_screenshots_keep_only_the_images_still_asked_for() {
         assert_eq!(counts, &expected, "step {}", step + 1);
     }
 }
+
+/// Stores every observation's PNG in a folder, as the run directory does, and hands the loop
+/// copies that read it back.
+struct StoringRecorder {
+    inner: Recorder,
+    dir: std::path::PathBuf,
+}
+
+#[async_trait]
+impl EpisodeObserver for StoringRecorder {
+    async fn observation(&mut self, _step: usize, observation: &Observation) -> Result<(), ComponentError> {
+        let shot = &observation.screenshot;
+        std::fs::write(self.dir.join(format!("{}.png", shot.id())), &*shot.png().unwrap()).unwrap();
+        Ok(())
+    }
+    async fn attempt(&mut self, step: usize, attempt: &Attempt) -> Result<(), ComponentError> {
+        self.inner.attempt(step, attempt).await
+    }
+    async fn decision(&mut self, decision: &StepDecision) -> Result<(), ComponentError> {
+        self.inner.decision(decision).await
+    }
+    fn stored_copy(&self, screenshot: &Screenshot) -> Option<Screenshot> {
+        Some(screenshot.stored_at(self.dir.join(format!("{}.png", screenshot.id()))))
+    }
+}
+
+/// Records each history screenshot's state and bytes as it reads them.
+struct ReadingAgent {
+    seen: Mutex<Vec<Vec<(bool, Option<Vec<u8>>)>>>,
+}
+
+#[async_trait]
+impl Agent for ReadingAgent {
+    fn info(&self) -> ComponentInfo {
+        ComponentInfo::new("reading", "reads two history screenshots")
+    }
+    async fn propose(&self, ctx: &AgentContext<'_>) -> Result<Proposal, ComponentError> {
+        self.seen.lock().unwrap().push(ctx.history.iter().map(|h| (h.screenshot.is_stored(), h.screenshot.png().ok().map(|b| b.to_vec()))).collect());
+        Ok(if ctx.history.len() < 5 { p(click(1.0)) } else { p(stop()) })
+    }
+    fn history_screenshots(&self) -> usize {
+        2
+    }
+}
+
+#[tokio::test]
+async fn history_screenshots_are_read_back_from_where_the_observer_stored_them() {
+    let tmp = tempfile::tempdir().unwrap();
+    let agent = ReadingAgent { seen: Mutex::new(vec![]) };
+    let rec = Arc::new(Mutex::new(Record::default()));
+    let mut env = Counter { journal: rec.clone(), ..Counter::default() };
+    let t = TaskInfo { max_steps: Some(10), ..task() };
+    let config = LoopConfig::default();
+    let setup = EpisodeSetup { task: &t, seed: 1, config: &config };
+    let mut observer = StoringRecorder { inner: Recorder(rec), dir: tmp.path().to_path_buf() };
+    harness::run_episode(&mut env, &agent, &QueueCritic::new(vec![], Privilege::None), setup, &mut observer).await.unwrap();
+    let seen = agent.seen.into_inner().unwrap();
+    assert_eq!(seen.len(), 6);
+    for (step, history) in seen.iter().enumerate() {
+        for (i, (stored, png)) in history.iter().enumerate() {
+            if i + 2 >= history.len() {
+                assert!(*stored, "step {}: history screenshot {i} is read from its file", step + 1);
+                let want = std::fs::read(tmp.path().join(format!("{}.png", harness::observation::hex_sha256(png.as_deref().unwrap())))).unwrap();
+                assert_eq!(png.as_deref(), Some(&want[..]), "step {}: the stored bytes", step + 1);
+                assert!(want.starts_with(b"screen "), "{want:?}");
+            } else {
+                assert!(png.is_none(), "step {}: past the window, released", step + 1);
+            }
+        }
+    }
+}

@@ -195,7 +195,7 @@ fn write_image(shot: &Screenshot, app: &str, out: &Path, written: &mut HashSet<S
     let rel = format!("images/{app}/{}.png", &id[..id.len().min(16)]);
     if written.insert(rel.clone()) {
         let png = shot.png().map_err(|e| BenchError::Input { path: out.to_path_buf(), message: format!("rendering screenshot {id}: {e}") })?;
-        let compact = recompress(png).map_err(|e| BenchError::Input { path: out.to_path_buf(), message: format!("re-encoding screenshot {id}: {e}") })?;
+        let compact = recompress(&png).map_err(|e| BenchError::Input { path: out.to_path_buf(), message: format!("re-encoding screenshot {id}: {e}") })?;
         let path = out.join(&rel);
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(|e| BenchError::io(parent, e))?;

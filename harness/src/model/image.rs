@@ -205,9 +205,13 @@ fn encode_jpeg_pixels(px: &[u8], size: Size, kind: jpeg_encoder::ColorType, qual
 
 /// `shot` prepared under `policy`, once per screenshot and policy (see the module docs).
 pub fn prepare_screenshot(shot: &Screenshot, policy: ImagePolicy) -> Result<ImageData, ImageError> {
+    if shot.is_stored() && passes_through(shot.size(), policy)? {
+        // The file's bytes, read for this use and let go after it.
+        return Ok(ImageData::new("image/png", shot.png()?, shot.png_sha256()?, shot.size()));
+    }
     shot.prepared(policy, |png| {
         if passes_through(shot.size(), policy)? {
-            return Ok(ImageData::new("image/png", shot.png_shared()?, shot.png_sha256()?, shot.size()));
+            return Ok(ImageData::new("image/png", shot.png()?, shot.png_sha256()?, shot.size()));
         }
         prepare(png, shot.size(), policy)
     })
@@ -303,9 +307,9 @@ mod tests {
     fn a_png_sent_as_it_came_shares_the_screenshots_bytes_and_id() {
         let shot = Screenshot::from_png(png(64, 32), Size::new(64, 32));
         let d = prepare_screenshot(&shot, ImagePolicy::NATIVE_PNG).unwrap();
-        assert!(Arc::ptr_eq(&d.bytes, &shot.png_shared().unwrap()), "no second copy of the bytes");
+        assert!(Arc::ptr_eq(&d.bytes, &shot.png().unwrap()), "no second copy of the bytes");
         assert_eq!(d.sha256, shot.id());
-        assert_eq!(d.sha256, hex_sha256(shot.png().unwrap()));
+        assert_eq!(d.sha256, hex_sha256(&shot.png().unwrap()));
         let renamed = Screenshot::from_png(png(64, 32), Size::new(64, 32)).with_recorded_id(&"0".repeat(64));
         assert_eq!(prepare_screenshot(&renamed, ImagePolicy::NATIVE_PNG).unwrap().sha256, shot.id(), "a recorded id is not the bytes' hash");
     }

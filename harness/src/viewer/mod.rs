@@ -191,7 +191,7 @@ impl Shots<'_> {
         let path = self.dir.image_path(&r.id);
         let mut ok = path.exists();
         if !ok && self.opts.render_missing {
-            match self.dir.load_screenshot(r, self.opts.renderers).and_then(|s| s.png().map(<[u8]>::to_vec).map_err(Error::Serialize)) {
+            match self.dir.load_screenshot(r, self.opts.renderers).and_then(|s| s.png().map(|b| b.to_vec()).map_err(Error::Serialize)) {
                 Ok(png) => {
                     self.dir.write_atomic(&path, &png)?;
                     self.rendered_now += 1;

@@ -179,7 +179,7 @@ fn store_images(out: &Path, needed: &BTreeMap<String, (PathBuf, ScreenshotRef)>,
         let dir = dirs.get(run).ok_or_else(|| FlywheelError::Usage(format!("{}: not opened", run.display())))?;
         let s = dir.load_screenshot(shot, renderers)?;
         let png = s.png().map_err(|m| FlywheelError::Image { what: shot.id.clone(), message: m })?;
-        harness::rundir::write_file_atomic(&path, png, false)?;
+        harness::rundir::write_file_atomic(&path, &png, false)?;
         Ok(())
     })
 }

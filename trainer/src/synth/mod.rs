@@ -534,7 +534,7 @@ fn measure(t: &Trajectory, truncated: Option<String>, loader: &ImageLoader, cloc
     let measure_one = |r: &ImageRef| -> Result<phash::Measured, SynthError> {
         let shot = clocks.load.time(|| loader.load(r))?;
         let png = clocks.load.time(|| shot.png()).map_err(|m| SynthError::Image { what: r.id(), message: m })?;
-        clocks.hash.time(|| phash::measure(png)).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
+        clocks.hash.time(|| phash::measure(&png)).map_err(|e| SynthError::Image { what: r.id(), message: e.to_string() })
     };
     // Consecutive screens with one content id (a step that changed nothing, in a run directory)
     // are measured once: their change is exactly zero.
@@ -827,7 +827,7 @@ fn detect_elements(t: &mut Trajectory, detector: &dyn elements::ElementDetector,
         let step = &t.steps[i];
         let shot = loader.load(&step.image)?;
         let png = shot.png().map_err(|m| SynthError::Image { what: step.image.id(), message: m })?;
-        let found = detector.detect(png, step.size)?;
+        let found = detector.detect(&png, step.size)?;
         let detected = match &step.elements {
             Some(meta) => elements::keep_confirmed(meta, found),
             None => found,
