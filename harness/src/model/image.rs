@@ -88,15 +88,129 @@ fn resize_pixels(px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> 
 }
 
 /// One resize with `fast_image_resize`; a size that keeps one side resamples only the other.
+/// `px` goes back to the [`scratch`] buffers once read.
 fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> Result<Vec<u8>, ImageError> {
     if size == target {
         return Ok(px);
     }
     let src = fr::images::Image::from_vec_u8(size.width, size.height, px, kind).map_err(|e| ImageError(e.to_string()))?;
-    let mut dst = fr::images::Image::new(target.width, target.height, kind);
+    let len = target.width as usize * target.height as usize * kind.size();
+    let mut dst = fr::images::Image::from_vec_u8(target.width, target.height, scratch::take(len), kind).map_err(|e| ImageError(e.to_string()))?;
     let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Lanczos3)).use_alpha(false);
     resizer.resize(&src, &mut dst, &options).map_err(|e| ImageError(e.to_string()))?;
+    scratch::give(src.into_vec());
     Ok(dst.into_vec())
+}
+
+/// Pixel buffers handed from one preparation to the next.
+///
+/// A 1920x1080 preparation goes through four buffers of 6–8 MB (the decoded rows, their RGBX,
+/// each resize pass). Allocated afresh, each is new pages the kernel zeroes and faults in on
+/// first touch (the allocator returns freed blocks this large to the system); reused, they stay
+/// mapped and warm. What a buffer held before is never read: every user overwrites all of it.
+pub mod scratch {
+    use std::sync::{Mutex, PoisonError};
+
+    /// A bounded free list of byte buffers.
+    #[derive(Debug)]
+    pub struct Scratch {
+        free: Mutex<Vec<Vec<u8>>>,
+        kept: usize,
+    }
+
+    /// The buffers screenshot preparation shares: the few preparations in flight at once on a
+    /// two-core coordinator hold two or three each; at most some 100 MB stay kept.
+    pub static SCRATCH: Scratch = Scratch::new(8);
+
+    /// [`Scratch::take`] on [`SCRATCH`].
+    pub fn take(len: usize) -> Vec<u8> {
+        SCRATCH.take(len)
+    }
+
+    /// [`Scratch::give`] on [`SCRATCH`].
+    pub fn give(buf: Vec<u8>) {
+        SCRATCH.give(buf)
+    }
+
+    impl Scratch {
+        /// A free list keeping at most `kept` buffers.
+        pub const fn new(kept: usize) -> Scratch {
+            Scratch { free: Mutex::new(Vec::new()), kept }
+        }
+
+        /// A buffer of `len` bytes whose contents are unspecified: the smallest kept one large
+        /// enough, or a new one.
+        pub fn take(&self, len: usize) -> Vec<u8> {
+            let reused = {
+                let mut free = self.free.lock().unwrap_or_else(PoisonError::into_inner);
+                let fit = free.iter().enumerate().filter(|(_, b)| b.capacity() >= len).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
+                fit.map(|i| free.swap_remove(i))
+            };
+            match reused {
+                Some(mut buf) => {
+                    if buf.len() >= len {
+                        buf.truncate(len);
+                    } else {
+                        buf.resize(len, 0);
+                    }
+                    buf
+                }
+                None => vec![0; len],
+            }
+        }
+
+        /// Keep `buf` for a later [`Scratch::take`]; past the bound, the smallest kept goes.
+        pub fn give(&self, buf: Vec<u8>) {
+            if buf.capacity() == 0 || self.kept == 0 {
+                return;
+            }
+            let mut free = self.free.lock().unwrap_or_else(PoisonError::into_inner);
+            free.push(buf);
+            if free.len() > self.kept {
+                if let Some(smallest) = free.iter().enumerate().min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i) {
+                    free.swap_remove(smallest);
+                }
+            }
+        }
+
+        /// How many buffers are kept now, and their capacity in bytes.
+        pub fn kept(&self) -> (usize, usize) {
+            let free = self.free.lock().unwrap_or_else(PoisonError::into_inner);
+            (free.len(), free.iter().map(Vec::capacity).sum())
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn buffers_are_reused_smallest_fit_first_and_bounded() {
+            let pool = Scratch::new(2);
+            let big = pool.take(1000);
+            assert_eq!(big.len(), 1000);
+            let big_at = big.as_ptr();
+            let small = vec![7u8; 100];
+            let small_at = small.as_ptr();
+            pool.give(big);
+            pool.give(small);
+            let again = pool.take(50);
+            assert_eq!((again.as_ptr(), again.len()), (small_at, 50), "the smallest buffer that fits");
+            let grown = pool.take(900);
+            assert_eq!((grown.as_ptr(), grown.len()), (big_at, 900));
+            assert_eq!(pool.kept(), (0, 0));
+            pool.give(grown);
+            pool.give(again);
+            let grows_in_place = pool.take(950);
+            assert_eq!((grows_in_place.as_ptr(), grows_in_place.len()), (big_at, 950), "lengthened within its capacity");
+            let fresh = pool.take(5000);
+            assert_eq!(fresh.len(), 5000, "none fits: a new one");
+            pool.give(fresh);
+            pool.give(grows_in_place);
+            assert_eq!(pool.kept().0, 2, "bounded: the smallest went");
+            assert!(pool.kept().1 >= 6000);
+        }
+    }
 }
 
 /// Decode `bytes` to RGBX (4 bytes a pixel, the fourth 255): PNGs straight from the `png` crate,
@@ -112,7 +226,7 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
         d.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = d.read_info().map_err(|e| ImageError(e.to_string()))?;
         let len = reader.output_buffer_size().ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
-        let mut buf = vec![0u8; len];
+        let mut buf = scratch::take(len);
         let info = reader.next_frame(&mut buf).map_err(|e| ImageError(e.to_string()))?;
         buf.truncate(info.buffer_size());
         let size = Size::new(info.width, info.height);
@@ -120,10 +234,11 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
         let pixels = buf.len() / info.color_type.samples().max(1);
         let rgbx = match info.color_type {
             png::ColorType::Rgb => {
-                let mut out = vec![255u8; pixels * 4];
+                let mut out = scratch::take(pixels * 4);
                 for (o, p) in out.chunks_exact_mut(4).zip(buf.chunks_exact(3)) {
-                    o[..3].copy_from_slice(p);
+                    o.copy_from_slice(&[p[0], p[1], p[2], 255]);
                 }
+                scratch::give(buf);
                 out
             }
             png::ColorType::Rgba => {
@@ -143,6 +258,7 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
                 for (o, &v) in out.chunks_exact_mut(4).zip(buf.iter()) {
                     o[..3].fill(v);
                 }
+                scratch::give(buf);
                 out
             }
             png::ColorType::GrayscaleAlpha => {
@@ -150,6 +266,7 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
                 for (o, p) in out.chunks_exact_mut(4).zip(buf.chunks_exact(2)) {
                     o[..3].fill(over_white(p[0], p[1]));
                 }
+                scratch::give(buf);
                 out
             }
             other => return Err(ImageError(format!("unexpected PNG layout after expansion: {other:?}"))),
@@ -250,6 +367,7 @@ pub fn prepare(png: &[u8], original: Size, policy: ImagePolicy) -> Result<ImageD
             }
         })
     })?;
+    scratch::give(px);
     let sha256 = hex_sha256(&bytes);
     Ok(ImageData::new(mime, Arc::from(bytes), sha256, target))
 }
@@ -312,6 +430,29 @@ mod tests {
         assert_eq!(d.sha256, hex_sha256(&shot.png().unwrap()));
         let renamed = Screenshot::from_png(png(64, 32), Size::new(64, 32)).with_recorded_id(&"0".repeat(64));
         assert_eq!(prepare_screenshot(&renamed, ImagePolicy::NATIVE_PNG).unwrap().sha256, shot.id(), "a recorded id is not the bytes' hash");
+    }
+
+    #[test]
+    fn reused_buffers_are_overwritten_whole() {
+        let (w, h) = (300u32, 200u32);
+        let src = png(w, h);
+        let before = prepare(&src, Size::new(w, h), ImagePolicy::OS_ORACLE_API).unwrap();
+        let target = smart_resize(Size::new(w, h), ResizeParams::OS_ORACLE).unwrap();
+        // Garbage in buffers of exactly the lengths decoding and each resize pass ask for, so
+        // that they are the ones handed out.
+        let (w, h, tw, th) = (w as usize, h as usize, target.width as usize, target.height as usize);
+        for len in [w * h * 3, w * h * 4, tw * h * 4, tw * th * 4, w * th * 4] {
+            scratch::give(vec![0xAB; len]);
+        }
+        let (rgbx, _) = decode_rgbx(&src).unwrap();
+        let expected: Vec<u8> = decode_rgb(&src).unwrap().as_raw().chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
+        assert!(rgbx == expected, "decoded pixels carry what a reused buffer held");
+        scratch::give(rgbx);
+        for len in [w * h * 3, w * h * 4, tw * h * 4, tw * th * 4, w * th * 4] {
+            scratch::give(vec![0x5C; len]);
+        }
+        let after = prepare(&src, Size::new(w as u32, h as u32), ImagePolicy::OS_ORACLE_API).unwrap();
+        assert!(after == before, "a preparation from reused buffers differs from one from fresh ones");
     }
 
     /// A PNG of `color` (8 bits a sample unless `sixteen`), with `samples` per pixel given in order,
