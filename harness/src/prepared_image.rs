@@ -6,8 +6,6 @@
 use std::fmt;
 use std::sync::Arc;
 
-use base64::Engine as _;
-
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::ResizeParams;
@@ -49,12 +47,15 @@ impl ImageData {
     }
 
     /// Append the bytes in standard base64 (with padding) to `out`. Not kept: a history
-    /// screenshot's base64 held for the episode would cost a third more memory than its bytes,
-    /// for a saving of well under a millisecond per request.
+    /// screenshot's base64 held for the episode would cost a third more memory than its bytes.
+    ///
+    /// `base64-simd` (AVX2/SSE/NEON, chosen at run time) rather than the `base64` crate's scalar
+    /// engine: a UI-TARS request carries some 4 MB of history screenshots, which the scalar engine
+    /// took ~3.9 ms to encode and this takes ~0.65 ms (one command, this 2-core machine).
     pub fn append_base64(&self, out: &mut Vec<u8>) {
         let start = out.len();
         out.resize(start + self.base64_len(), 0);
-        let written = base64::engine::general_purpose::STANDARD.encode_slice(&self.bytes, &mut out[start..]).unwrap_or(0);
+        let written = base64_simd::STANDARD.encode(&self.bytes, base64_simd::Out::from_slice(&mut out[start..])).len();
         out.truncate(start + written);
     }
 
@@ -67,5 +68,25 @@ impl ImageData {
 impl fmt::Debug for ImageData {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "ImageData({}, {}, {} bytes, {})", self.mime, self.size, self.bytes.len(), &self.sha256[..12.min(self.sha256.len())])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use base64::Engine as _;
+
+    #[test]
+    fn base64_is_the_standard_padded_alphabet_after_what_was_there() {
+        // Every padding case, short inputs and one long enough for the vector loops.
+        let long: Vec<u8> = (0..100_003u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        for len in (0..70).chain([4_096, 100_003]) {
+            let img = ImageData::new("image/png", Arc::from(&long[..len]), String::new(), crate::Size::new(1, 1));
+            let mut out = b"prefix".to_vec();
+            img.append_base64(&mut out);
+            let expected = base64::engine::general_purpose::STANDARD.encode(&long[..len]);
+            assert_eq!(out.len(), 6 + img.base64_len(), "{len} bytes");
+            assert!(out[..6] == *b"prefix" && out[6..] == *expected.as_bytes(), "{len} bytes");
+        }
     }
 }
