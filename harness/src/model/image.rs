@@ -119,7 +119,8 @@ pub mod scratch {
     }
 
     /// The buffers screenshot preparation shares: the few preparations in flight at once on a
-    /// two-core coordinator hold two or three each; at most some 100 MB stay kept.
+    /// two-core coordinator hold two or three each; eight kept are some 65–85 MB at desktop and
+    /// phone sizes.
     pub static SCRATCH: Scratch = Scratch::new(8);
 
     /// [`Scratch::take`] on [`SCRATCH`].
