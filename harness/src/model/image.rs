@@ -442,14 +442,15 @@ mod tests {
         // Garbage in buffers of exactly the lengths decoding and each resize pass ask for, so
         // that they are the ones handed out.
         let (w, h, tw, th) = (w as usize, h as usize, target.width as usize, target.height as usize);
-        for len in [w * h * 3, w * h * 4, tw * h * 4, tw * th * 4, w * th * 4] {
+        let lengths = [w * h * 3, w * h * 4, tw * h * 4, tw * th * 4, w * th * 4];
+        for len in lengths {
             scratch::give(vec![0xAB; len]);
         }
         let (rgbx, _) = decode_rgbx(&src).unwrap();
         let expected: Vec<u8> = decode_rgb(&src).unwrap().as_raw().chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect();
         assert!(rgbx == expected, "decoded pixels carry what a reused buffer held");
         scratch::give(rgbx);
-        for len in [w * h * 3, w * h * 4, tw * h * 4, tw * th * 4, w * th * 4] {
+        for len in lengths {
             scratch::give(vec![0x5C; len]);
         }
         let after = prepare(&src, Size::new(w as u32, h as u32), ImagePolicy::OS_ORACLE_API).unwrap();
