@@ -42,7 +42,7 @@ fn main() {
             let mut set = tokio::task::JoinSet::new();
             for i in 0..n {
                 let (c, e, r) = (client.clone(), endpoint.clone(), request.clone());
-                set.spawn(async move { c.chat(&e, &r, &i.to_string()).await.map(|_| ()) });
+                set.spawn(async move { c.chat(&e, r, &i.to_string()).await.map(|_| ()) });
             }
             let mut failed = 0;
             while let Some(r) = set.join_next().await {

@@ -146,7 +146,7 @@ impl Agent for FunctionCallAgent {
             }
         }
         let attempt_key = format!("agent|{}|{}", self.spec, ctx.seed);
-        let response = self.client.chat(&self.endpoint, &ChatRequest { messages, generation }, &attempt_key).await?;
+        let response = self.client.chat(&self.endpoint, ChatRequest { messages, generation }, &attempt_key).await?;
         let mut proposal = match parse_answer(&response.text, space, sent, obs.size()) {
             Ok(a) => Proposal::parsed(response.text.clone(), a),
             Err(e) => Proposal::unparseable(response.text.clone(), e),

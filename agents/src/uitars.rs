@@ -461,7 +461,7 @@ impl Agent for UiTarsAgent {
             }
         }
         let attempt_key = format!("agent|{}|{}", self.spec, ctx.seed);
-        let response = self.client.chat(&self.endpoint, &ChatRequest { messages, generation }, &attempt_key).await?;
+        let response = self.client.chat(&self.endpoint, ChatRequest { messages, generation }, &attempt_key).await?;
         let mut proposal = match parse_action(&response.text, obs.platform, sent, obs.size()) {
             Ok((action, thought)) => Proposal { thought, ..Proposal::parsed(response.text.clone(), action) },
             Err(e) => Proposal::unparseable(response.text.clone(), e),

@@ -172,7 +172,7 @@ impl Critic for ApiCritic {
     async fn judge(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Critique, ComponentError> {
         let request = ChatRequest { messages: self.messages(ctx, proposal)?, generation: self.generation.clone() };
         let attempt_key = format!("critic|{}|{}", self.spec, ctx.seed);
-        let response = self.client.chat(&self.endpoint, &request, &attempt_key).await?;
+        let response = self.client.chat(&self.endpoint, request, &attempt_key).await?;
         Ok(Critique {
             verdict: crate::verdict::parse(&response.text),
             p_yes: response.logprobs.as_deref().and_then(p_yes),

@@ -163,7 +163,7 @@ impl OutcomeCritic for ApiOutcomeCritic {
             messages: vec![ChatMessage::text(Role::System, system), ChatMessage { role: Role::User, content }],
             generation: self.critic.generation().clone(),
         };
-        let response = self.critic.client().chat(endpoint, &request, &format!("outcome|{}|{}", self.critic.spec(), ctx.seed)).await?;
+        let response = self.critic.client().chat(endpoint, request, &format!("outcome|{}|{}", self.critic.spec(), ctx.seed)).await?;
         Ok(OutcomeJudgement { completed: parse_outcome(&response.text), text: response.text, prompt: user, usage: response.usage, faults: response.faults })
     }
 }

@@ -54,7 +54,7 @@ async fn openai_success_with_usage_and_cost() {
     });
     let mut e = endpoint(&server, Provider::OpenAi);
     e.api_key = Some(harness::model::Secret::new("sk-test-key"));
-    let r = client().chat(&e, &request(), "a").await.unwrap();
+    let r = client().chat(&e, request(), "a").await.unwrap();
     assert!(r.text.ends_with("Yes"));
     assert_eq!((r.usage.calls, r.usage.input_tokens, r.usage.output_tokens), (1, 1200, 80));
     assert!((r.usage.cost_usd - (1200.0 * 2.5 + 80.0 * 10.0) / 1e6).abs() < 1e-12, "gpt-4o list price");
@@ -78,7 +78,7 @@ async fn anthropic_success() {
     });
     let mut e = endpoint(&server, Provider::Anthropic);
     e.api_key = Some(harness::model::Secret::new("ant-key"));
-    let r = client().chat(&e, &request(), "a").await.unwrap();
+    let r = client().chat(&e, request(), "a").await.unwrap();
     assert!(r.text.ends_with("No"));
     assert_eq!(r.usage.output_tokens, 5);
 }
@@ -95,7 +95,7 @@ async fn rate_limits_wait_for_retry_after() {
         }
     });
     let t = Instant::now();
-    let r = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap();
+    let r = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap();
     assert_eq!(r.text, "ok");
     assert!(t.elapsed() >= Duration::from_millis(950), "Retry-After: 1 was honoured ({:?})", t.elapsed());
     assert_eq!(server.hits(), 2);
@@ -107,7 +107,7 @@ async fn server_errors_are_retried_then_succeed() {
     let seen = n.clone();
     let server =
         Server::start(move |_| if seen.fetch_add(1, Ordering::SeqCst) < 2 { Response::raw(500, "text/plain", "boom") } else { openai_ok("third time") });
-    let r = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap();
+    let r = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap();
     assert_eq!(r.text, "third time");
     assert_eq!(server.hits(), 3);
 }
@@ -115,7 +115,7 @@ async fn server_errors_are_retried_then_succeed() {
 #[tokio::test]
 async fn client_errors_are_not_retried() {
     let server = Server::start(|_| Response::json(400, &json!({"error": {"message": "image too large"}})));
-    let e = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap_err();
+    let e = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap_err();
     assert_eq!(e.class, ErrorClass::Fatal);
     assert!(e.message.contains("HTTP 400") && e.message.contains("image too large"), "{e}");
     assert_eq!(server.hits(), 1);
@@ -128,7 +128,7 @@ async fn timeouts_are_transient_and_bounded() {
     e.timeout = Duration::from_millis(150);
     e.max_retries = 1;
     let t = Instant::now();
-    let err = client().chat(&e, &request(), "a").await.unwrap_err();
+    let err = client().chat(&e, request(), "a").await.unwrap_err();
     assert_eq!(err.class, ErrorClass::Transient);
     assert!(err.message.contains("no answer within") && err.message.contains("gave up after 2 tries"), "{err}");
     assert!(t.elapsed() < Duration::from_secs(5));
@@ -140,14 +140,14 @@ async fn malformed_json_and_wrong_content_types() {
     let server = Server::start(|_| Response::raw(200, "application/json", "{\"choices\": [tru"));
     let mut e = endpoint(&server, Provider::OpenAi);
     e.max_retries = 1;
-    let err = client().chat(&e, &request(), "a").await.unwrap_err();
+    let err = client().chat(&e, request(), "a").await.unwrap_err();
     assert!(err.message.contains("malformed JSON"), "{err}");
     assert_eq!(server.hits(), 2, "malformed bodies are retried once");
 
     // A gateway's HTML page is retried a few times (a proxy restarting), then it is fatal with the
     // hint: an endpoint that always answers so is not an API endpoint.
     let server = Server::start(|_| Response::raw(200, "text/html", "<html>login</html>"));
-    let err = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap_err();
+    let err = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap_err();
     assert_eq!(err.class, ErrorClass::Fatal);
     assert!(err.message.contains("expected a JSON response, got text/html") && err.message.contains("base URL"), "{err}");
     assert_eq!(server.hits(), harness::model::NOT_JSON_TRIES as usize, "bounded, and below the endpoint's retries (3)");
@@ -162,7 +162,7 @@ async fn malformed_json_and_wrong_content_types() {
         1 => openai_ok("cut").cut_at(20),
         _ => openai_ok("fine"),
     });
-    let r = client().chat(&endpoint(&server, Provider::OpenAi), &request(), "a").await.unwrap();
+    let r = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap();
     assert_eq!(r.text, "fine");
     let kinds: Vec<_> = r.faults.iter().map(|f| f.kind).collect();
     assert_eq!(kinds.len(), 2, "{:?}", r.faults);
@@ -182,7 +182,7 @@ async fn resets_and_absurd_retry_after_values_are_survived() {
     let mut e = endpoint(&server, Provider::OpenAi);
     e.max_retries = 3;
     // The backoff ceiling (2 s in `client()`) caps the capped Retry-After.
-    let r = client().chat(&e, &request(), "a").await.unwrap();
+    let r = client().chat(&e, request(), "a").await.unwrap();
     assert_eq!(r.text, "up");
     let kinds: Vec<_> = r.faults.iter().map(|f| f.kind).collect();
     assert_eq!(kinds, vec![harness::FaultKind::Connection, harness::FaultKind::ServerError]);
@@ -203,16 +203,16 @@ async fn the_cache_answers_a_repeat_without_a_request() {
     let dir = tempfile::tempdir().unwrap();
     let client = ModelClient::new(ClientOptions { cache: Some(ResponseCache::new(dir.path())), ..Default::default() }).unwrap();
     let e = endpoint(&server, Provider::OpenAi);
-    let first = client.chat(&e, &request(), "cell-1/step-1/attempt-1").await.unwrap();
-    let second = client.chat(&e, &request(), "cell-1/step-1/attempt-1").await.unwrap();
+    let first = client.chat(&e, request(), "cell-1/step-1/attempt-1").await.unwrap();
+    let second = client.chat(&e, request(), "cell-1/step-1/attempt-1").await.unwrap();
     assert_eq!(server.hits(), 1, "the second identical call made no request");
     assert_eq!(first.text, second.text);
     assert_eq!((second.usage.calls, second.usage.cached_calls, second.usage.cost_usd), (0, 1, 0.0));
-    client.chat(&e, &request(), "cell-1/step-1/attempt-2").await.unwrap();
+    client.chat(&e, request(), "cell-1/step-1/attempt-2").await.unwrap();
     assert_eq!(server.hits(), 2, "another attempt is another request");
     let mut changed = request();
     changed.generation.temperature = Some(1.0);
-    client.chat(&e, &changed, "cell-1/step-1/attempt-1").await.unwrap();
+    client.chat(&e, changed, "cell-1/step-1/attempt-1").await.unwrap();
     assert_eq!(server.hits(), 3, "generation settings are part of the key");
 }
 
@@ -233,7 +233,7 @@ async fn concurrency_is_bounded_per_endpoint() {
         let mut tasks = vec![];
         for i in 0..total {
             let (c, e) = (client.clone(), e.clone());
-            tasks.push(tokio::spawn(async move { c.chat(&e, &request(), &i.to_string()).await.unwrap() }));
+            tasks.push(tokio::spawn(async move { c.chat(&e, request(), &i.to_string()).await.unwrap() }));
         }
         for t in tasks {
             t.await.unwrap();
@@ -255,7 +255,7 @@ async fn identical_requests_in_flight_together_are_sent_once() {
     let calls: Vec<_> = (0..2)
         .map(|_| {
             let (c, e) = (client.clone(), e.clone());
-            tokio::spawn(async move { c.chat(&e, &request(), "cell-1/step-1/attempt-1").await.unwrap() })
+            tokio::spawn(async move { c.chat(&e, request(), "cell-1/step-1/attempt-1").await.unwrap() })
         })
         .collect();
     let mut answers = vec![];
@@ -266,4 +266,33 @@ async fn identical_requests_in_flight_together_are_sent_once() {
     let paid: u64 = answers.iter().map(|a| a.usage.calls).sum();
     let cached: u64 = answers.iter().map(|a| a.usage.cached_calls).sum();
     assert_eq!((answers[0].text.as_str(), answers[1].text.as_str(), paid, cached), ("shared", "shared", 1, 1));
+}
+
+#[tokio::test]
+async fn a_requests_images_are_let_go_once_its_body_is_built() {
+    // While the model answers (and between retries), the client holds the body it sends, not the
+    // request's images too: a screenshot read back for one call is freed before the answer comes.
+    let png: Arc<[u8]> = Arc::from(vec![137u8; 64 * 1024]);
+    let held = Arc::downgrade(&png);
+    let image = harness::model::ImageData::new("image/png", png, "0".repeat(64), harness::Size::new(8, 8));
+    let held_when_served = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let (seen, answers) = (held_when_served.clone(), Arc::new(AtomicUsize::new(0)));
+    let server = Server::start(move |r| {
+        seen.lock().unwrap().push((held.strong_count(), r.body.len()));
+        // One server error first: the retry sends the same body with the image long gone.
+        if answers.fetch_add(1, Ordering::SeqCst) == 0 {
+            return Response::json(500, &json!({"error": {"message": "busy"}}));
+        }
+        openai_ok("x")
+    });
+    let req = ChatRequest {
+        messages: vec![ChatMessage { role: Role::User, content: vec![harness::model::Part::Image(image), harness::model::Part::Text("Judge this.".into())] }],
+        generation: Generation::default(),
+    };
+    client().chat(&endpoint(&server, Provider::OpenAi), req, "a").await.unwrap();
+    let seen = held_when_served.lock().unwrap().clone();
+    assert_eq!(seen.len(), 2, "one error, one retry: {seen:?}");
+    assert_eq!(seen[0].0, 0, "the image was still held while the model answered");
+    assert_eq!(seen[1], (0, seen[0].1), "the retry sent the whole body again");
+    assert!(seen[0].1 > 64 * 1024 * 4 / 3, "the body carries the image's base64: {} bytes", seen[0].1);
 }

@@ -534,7 +534,7 @@ impl SuggestionJudge {
                         (self.client.clone(), self.endpoint.clone(), limit.clone(), format!("gui-critic-suggestion|{}", self.spec));
                     calls.spawn(async move {
                         let _permit = limit.acquire_owned().await;
-                        (i, client.chat(&endpoint, &request, &key).await.map(|a| a.text))
+                        (i, client.chat(&endpoint, request, &key).await.map(|a| a.text))
                     });
                 }
             }

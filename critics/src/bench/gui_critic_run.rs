@@ -181,7 +181,7 @@ pub async fn run(
                     let messages = model.messages(row, &png, sizes[i])?;
                     let request = ChatRequest { messages, generation: model.generation.clone() };
                     let key = format!("gui-critic-test|{}|{}|{}", row.subset.name(), row.line, model.spec());
-                    model.client.chat(&model.endpoint, &request, &key).await.map_err(|e| e.to_string())
+                    model.client.chat(&model.endpoint, request, &key).await.map_err(|e| e.to_string())
                 }
                 .await;
                 let ok = match answered {

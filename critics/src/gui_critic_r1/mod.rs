@@ -129,7 +129,7 @@ impl Critic for GuiCriticR1 {
     async fn judge(&self, ctx: &CriticContext<'_>, proposal: &Proposal) -> Result<Critique, ComponentError> {
         let request = ChatRequest { messages: self.messages(ctx, proposal)?, generation: self.generation.clone() };
         let attempt_key = format!("critic|{}|{}", self.spec, ctx.seed);
-        let response = self.client.chat(&self.endpoint, &request, &attempt_key).await?;
+        let response = self.client.chat(&self.endpoint, request, &attempt_key).await?;
         Ok(Critique {
             verdict: verdict_of(&response.text),
             p_yes: None,

@@ -92,8 +92,12 @@ impl ModelClient {
 
     /// Send `req` to `endpoint`. `attempt_key` identifies the attempt (cell, step, attempt, or a
     /// benchmark row) so that a cached answer is reused only for the same attempt.
-    pub async fn chat(&self, endpoint: &Endpoint, req: &ChatRequest, attempt_key: &str) -> Result<ChatResponse, ComponentError> {
-        let cache_key = self.options.cache.as_ref().map(|_| ResponseCache::key(&wire::cache_view(endpoint, req), attempt_key));
+    ///
+    /// `req` is taken, not borrowed, so that its images (megabytes of history screenshots read
+    /// back for this call) are let go once the body is built instead of for the seconds the model
+    /// takes to answer; the body is what retries send.
+    pub async fn chat(&self, endpoint: &Endpoint, req: ChatRequest, attempt_key: &str) -> Result<ChatResponse, ComponentError> {
+        let cache_key = self.options.cache.as_ref().map(|_| ResponseCache::key(&wire::cache_view(endpoint, &req), attempt_key));
         let Some(key) = cache_key else { return self.chat_uncached(endpoint, req, None).await };
         let lock = self.in_flight.lock().unwrap_or_else(|p| p.into_inner()).entry(key.clone()).or_default().clone();
         let guard = lock.lock().await;
@@ -107,7 +111,7 @@ impl ModelClient {
         result
     }
 
-    async fn chat_uncached(&self, endpoint: &Endpoint, req: &ChatRequest, cache_key: Option<&String>) -> Result<ChatResponse, ComponentError> {
+    async fn chat_uncached(&self, endpoint: &Endpoint, req: ChatRequest, cache_key: Option<&String>) -> Result<ChatResponse, ComponentError> {
         if let (Some(cache), Some(key)) = (&self.options.cache, cache_key) {
             if let Some(mut hit) = cache.get(key) {
                 let tokens = hit.usage;
@@ -117,11 +121,14 @@ impl ModelClient {
                 return Ok(hit);
             }
         }
-        // Bytes: every retry sends the same body without copying it (megabytes with screenshots).
-        let body = cpu_stages::measure(Stage::RequestJson, || wire::request_bytes(endpoint, req)).map_err(|e| ComponentError::fatal(e.0))?;
-        let body = bytes::Bytes::from(body);
+        // The body is built once a slot is free: a call waiting on the limit holds its request,
+        // not a base64 copy of its images besides.
         let url = wire::url(endpoint);
         let permit = self.limit(endpoint).acquire_owned().await.map_err(|_| ComponentError::fatal("the request limiter was closed"))?;
+        // Bytes: every retry sends the same body without copying it (megabytes with screenshots).
+        let body = cpu_stages::measure(Stage::RequestJson, || wire::request_bytes(endpoint, &req)).map_err(|e| ComponentError::fatal(e.0))?;
+        let body = bytes::Bytes::from(body);
+        drop(req);
         let started = Instant::now();
         let mut faults: Vec<CallFault> = Vec::new();
         let mut not_json = 0;

@@ -102,6 +102,8 @@ fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size,
     Ok(dst.into_vec())
 }
 
+pub mod png_rows;
+
 /// Pixel buffers handed from one preparation to the next.
 ///
 /// A 1920x1080 preparation goes through four buffers of 6–8 MB (the decoded rows, their RGBX,

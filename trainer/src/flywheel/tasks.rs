@@ -199,7 +199,7 @@ pub fn generate(
         let request = ChatRequest { messages: vec![ChatMessage::text(Role::User, prompt)], generation: model.generation.clone() };
         let key = format!("flywheel-tasks|{}|{}|{round}", job.seed, mine.len());
         let answer = runtime
-            .block_on(model.client.chat(&model.endpoint, &request, &key))
+            .block_on(model.client.chat(&model.endpoint, request, &key))
             .map_err(|e| FlywheelError::Usage(format!("the task model's call failed: {e}")))?;
         let mut added = 0;
         for instruction in parse_tasks(&answer.text) {

@@ -116,7 +116,7 @@ impl PolarityJudge for ModelJudge {
             let (client, endpoint) = (self.client.clone(), self.endpoint.clone());
             calls.spawn_on(
                 async move {
-                    let answer = client.chat(&endpoint, &request, "reward-judge").await.map_err(|e| e.to_string());
+                    let answer = client.chat(&endpoint, request, "reward-judge").await.map_err(|e| e.to_string());
                     (i, answer)
                 },
                 &self.runtime,

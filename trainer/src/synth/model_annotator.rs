@@ -57,7 +57,7 @@ impl Annotator for ModelAnnotator {
                     let answer = match messages {
                         Err(e) => Err(SynthError::Image { what: "a screenshot to annotate".into(), message: e.to_string() }),
                         Ok(messages) => client
-                            .chat(&endpoint, &ChatRequest { messages, generation }, "synth-annotation")
+                            .chat(&endpoint, ChatRequest { messages, generation }, "synth-annotation")
                             .await
                             .map_err(|e| SynthError::Usage(format!("annotation call: {e}"))),
                     };

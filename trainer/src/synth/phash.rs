@@ -18,6 +18,7 @@
 //! split the 64 bits into r + 1 chunks; two hashes within r bits agree exactly on at least one
 //! chunk (pigeonhole), so only hashes sharing a chunk value are compared.
 
+use harness::model::image::png_rows::{PngRows, Samples};
 use harness::model::image::{decode_rgbx, ImageError};
 use harness::resample::{clip8, taps, Kernel, PassOrder, ROUNDING};
 use harness::Size;
@@ -365,10 +366,27 @@ fn decode(bytes: &[u8], want: Want) -> Result<Decoded, ImageError> {
     Ok(Decoded { luma: want.luma.then_some(luma), hash, size })
 }
 
-/// The streaming path: a non-interlaced 8-bit (or 16-bit, stripped) PNG read row by row. `None`
-/// for layouts it does not take (interlaced, fewer than 8 bits a sample), which go through the
-/// RGB decoder.
+/// The streaming path: a non-interlaced 8-bit PNG read row by row by
+/// [`harness::model::image::png_rows`], a 16-bit one by the `png` crate (stripped to 8 bits).
+/// `None` for layouts neither takes (interlaced, fewer than 8 bits a sample), which go through
+/// the RGB decoder.
 fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageError> {
+    if let Some(png) = PngRows::open(bytes)? {
+        let mut lut = IDENTITY;
+        for (i, c) in png.palette.iter().take(256).enumerate() {
+            lut[i] = l24(c[0], c[1], c[2]);
+        }
+        let samples = match png.samples {
+            Samples::Indexed => RowSamples::Indexed,
+            Samples::Grey => RowSamples::Grey,
+            Samples::GreyAlpha => RowSamples::GreyAlpha,
+            Samples::Rgb => RowSamples::Colour(3),
+            Samples::Rgba => RowSamples::Colour(4),
+        };
+        let mut luma = LumaRows::new(png.width, png.height, samples, lut, want);
+        png.for_each_row(|raw| luma.push(raw))?;
+        return luma.finish().map(Some);
+    }
     if !bytes.starts_with(b"\x89PNG") {
         return Ok(None);
     }
@@ -380,52 +398,106 @@ fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageErr
         return Ok(None);
     }
     let (w, h) = (reader.info().width as usize, reader.info().height as usize);
-    let size = Size::new(w as u32, h as u32);
+    let samples = match color {
+        png::ColorType::Indexed => RowSamples::Indexed,
+        png::ColorType::Grayscale => RowSamples::Grey,
+        png::ColorType::GrayscaleAlpha => RowSamples::GreyAlpha,
+        png::ColorType::Rgb | png::ColorType::Rgba => RowSamples::Colour(color.samples()),
+    };
     let mut lut = IDENTITY;
-    if color == png::ColorType::Indexed {
-        let palette = reader.info().palette.as_ref().ok_or_else(|| ImageError("a palette PNG without a palette".into()))?;
+    if let Some(palette) = reader.info().palette.as_ref() {
         for (i, c) in palette.chunks_exact(3).take(256).enumerate() {
             lut[i] = l24(c[0], c[1], c[2]);
         }
     }
-    let samples = color.samples();
     let line = reader.output_line_size(reader.info().width).ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
     let mut raw = vec![0u8; line];
-    let mut grey = vec![0u8; if samples > 1 { w } else { 0 }];
-    let mut luma = if want.luma { Vec::with_capacity(w * h) } else { Vec::new() };
-    let mut reduction = want.hash.then(|| Reduction::new(w, h));
-    let mut runs = RowRuns::default();
-    let mut rows = 0;
+    let mut luma = LumaRows::new(w, h, samples, lut, want);
     while reader.read_row(&mut raw).map_err(|e| ImageError(e.to_string()))?.is_some() {
-        let row: &[u8] = match color {
-            png::ColorType::Indexed | png::ColorType::Grayscale => &raw[..w],
-            png::ColorType::GrayscaleAlpha => {
-                grey.iter_mut().zip(raw.chunks_exact(2)).for_each(|(g, p)| *g = p[0]);
-                &grey
+        luma.push(&raw);
+    }
+    luma.finish().map(Some)
+}
+
+/// How a decoded row's samples make Pillow's `L`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RowSamples {
+    /// Palette indices, through the palette's luma table.
+    Indexed,
+    /// Grey levels as they are.
+    Grey,
+    /// Grey and alpha: the grey.
+    GreyAlpha,
+    /// RGB with this many samples a pixel (3, or 4 with alpha): `l24`.
+    Colour(usize),
+}
+
+/// Rows of one image turned into what `want` asks for, one at a time.
+struct LumaRows {
+    width: usize,
+    height: usize,
+    samples: RowSamples,
+    lut: [u8; 256],
+    want: Want,
+    grey: Vec<u8>,
+    luma: Vec<u8>,
+    reduction: Option<Reduction>,
+    runs: RowRuns,
+    rows: usize,
+}
+
+impl LumaRows {
+    fn new(width: usize, height: usize, samples: RowSamples, lut: [u8; 256], want: Want) -> LumaRows {
+        let converted = matches!(samples, RowSamples::GreyAlpha | RowSamples::Colour(_));
+        LumaRows {
+            width,
+            height,
+            samples,
+            lut,
+            want,
+            grey: vec![0u8; if converted { width } else { 0 }],
+            luma: if want.luma { Vec::with_capacity(width * height) } else { Vec::new() },
+            reduction: want.hash.then(|| Reduction::new(width, height)),
+            runs: RowRuns::default(),
+            rows: 0,
+        }
+    }
+
+    /// One row's raw samples.
+    fn push(&mut self, raw: &[u8]) {
+        let w = self.width;
+        let row: &[u8] = match self.samples {
+            RowSamples::Indexed | RowSamples::Grey => &raw[..w],
+            RowSamples::GreyAlpha => {
+                self.grey.iter_mut().zip(raw.chunks_exact(2)).for_each(|(g, p)| *g = p[0]);
+                &self.grey
             }
-            png::ColorType::Rgb | png::ColorType::Rgba => {
-                grey.iter_mut().zip(raw.chunks_exact(samples)).for_each(|(g, p)| *g = l24(p[0], p[1], p[2]));
-                &grey
+            RowSamples::Colour(n) => {
+                self.grey.iter_mut().zip(raw.chunks_exact(n)).for_each(|(g, p)| *g = l24(p[0], p[1], p[2]));
+                &self.grey
             }
         };
-        let table = if color == png::ColorType::Indexed { &lut } else { &IDENTITY };
-        let row_runs = runs.next(row, table);
-        if want.luma {
+        let table = if self.samples == RowSamples::Indexed { &self.lut } else { &IDENTITY };
+        let row_runs = self.runs.next(row, table);
+        if self.want.luma {
             match row_runs {
-                None => luma.extend_from_within(luma.len() - w..),
-                Some(row_runs) => row_runs.iter().for_each(|run| luma.resize(luma.len() + (run.end - run.start), run.value)),
+                None => self.luma.extend_from_within(self.luma.len() - w..),
+                Some(row_runs) => row_runs.iter().for_each(|run| self.luma.resize(self.luma.len() + (run.end - run.start), run.value)),
             }
         }
-        if let Some(r) = reduction.as_mut() {
+        if let Some(r) = self.reduction.as_mut() {
             r.push_row(row_runs);
         }
-        rows += 1;
+        self.rows += 1;
     }
-    if rows != h {
-        return Err(ImageError(format!("the PNG ended after {rows} of its {h} rows")));
+
+    fn finish(self) -> Result<Decoded, ImageError> {
+        if self.rows != self.height {
+            return Err(ImageError(format!("the PNG ended after {} of its {} rows", self.rows, self.height)));
+        }
+        let hash = self.reduction.map(|r| dct_hash(&r.finish()));
+        Ok(Decoded { luma: self.want.luma.then_some(self.luma), hash, size: Size::new(self.width as u32, self.height as u32) })
     }
-    let hash = reduction.map(|r| dct_hash(&r.finish()));
-    Ok(Some(Decoded { luma: want.luma.then_some(luma), hash, size }))
 }
 
 /// DCT-II basis, `cos(pi * k * (2n + 1) / 2N)` for the 8 lowest k (scipy's unnormalised DCT
