@@ -9,6 +9,11 @@
 //! written at once; the rest is the specification's arithmetic. Rows are inflated into a window
 //! that stays in cache, not into a whole-image buffer. Layouts this does not take (interlaced,
 //! other bit depths) are `None`, for a general decoder.
+//!
+//! Used by the synthesis pHash, whose inputs are palette screenshots (one byte a pixel: 0.67
+//! against the `png` crate's 0.89 ms a screen on the shipped ones). Not by [`super::decode_rgbx`]:
+//! on 1920x1080 RGB frames the `png` crate's SIMD unfiltering of three-byte pixels is faster
+//! (3.1 against 4.0 ms, one command).
 
 use super::ImageError;
 
