@@ -32,6 +32,13 @@ fn the_fleet_benchmark_runs_end_to_end_at_a_small_scale() {
             assert!(ms(stage) > 0.0, "{stage}: {r}");
         }
         assert!(ms("other").is_finite(), "{r}");
+        // RSS and sockets over the run, a point a tenth, in time order, with the steps done by then.
+        let timeline = r["timeline"].as_array().unwrap();
+        assert_eq!(timeline.len(), 10, "{r}");
+        let at: Vec<f64> = timeline.iter().map(|p| p["at_s"].as_f64().unwrap()).collect();
+        assert!(at.windows(2).all(|w| w[0] <= w[1]) && at[9] <= 4.0 + 1.0, "{at:?}");
+        assert!(timeline.iter().all(|p| p["rss_mb"].as_f64().unwrap() > 1.0 && p["sockets"].as_u64().is_some()), "{r}");
+        assert!(timeline[9]["steps"].as_u64().unwrap() <= r["steps"].as_u64().unwrap(), "{r}");
     }
     let steps: u64 = rows.iter().map(|r| r["steps"].as_u64().unwrap()).sum();
     // One screenshot per step plus the first of each episode; one action per step.

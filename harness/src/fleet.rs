@@ -186,6 +186,21 @@ pub struct FleetRow {
     pub errored: u64,
     /// The steady window, seconds from the start.
     pub window_s: (f64, f64),
+    /// The coordinator at each tenth of the run: whether memory levels off or keeps growing.
+    pub timeline: Vec<TimelinePoint>,
+}
+
+/// The coordinator at one moment of a run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TimelinePoint {
+    /// Seconds from the start.
+    pub at_s: f64,
+    /// Resident memory, MB.
+    pub rss_mb: f64,
+    /// Open sockets.
+    pub sockets: usize,
+    /// Steps done so far.
+    pub steps: usize,
 }
 
 /// One stage's CPU per step.
@@ -248,6 +263,10 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
         steps,
         errored: probe.errored(),
         window_s: window,
+        timeline: (1..=10)
+            .filter_map(|tenth| at_or_before(to * f64::from(tenth) / 10.0))
+            .map(|s| TimelinePoint { at_s: s.at, rss_mb: mb(s.rss_bytes), sockets: s.sockets, steps: probe.steps_between(0.0, s.at) })
+            .collect(),
     }
 }
 
@@ -284,5 +303,9 @@ mod tests {
         let ms = |name: &str| row.cpu_ms_per_step_by_stage.iter().find(|s| s.stage == name).map(|s| s.ms_per_step).unwrap();
         assert!((ms("screenshot_decode") - 10.0).abs() < 1e-6 && (ms("journal") - 30.0).abs() < 1e-6);
         assert!((ms("other") - 60.0).abs() < 1e-6, "what no stage counted: {}", ms("other"));
+        // Each tenth of the run reads the last sample taken by then.
+        let at: Vec<(f64, f64, usize)> = row.timeline.iter().map(|p| (p.at_s, p.rss_mb, p.sockets)).collect();
+        assert_eq!(at.len(), 10);
+        assert_eq!((at[0], at[9]), ((0.0, 10.0, 3), (10.0, 12.0, 5)));
     }
 }

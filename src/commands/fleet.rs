@@ -252,6 +252,11 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
             r.errored
         );
     }
+    println!("\nRSS (and open sockets) over each run\n");
+    for r in &report.rows {
+        let points: Vec<String> = r.timeline.iter().map(|p| format!("{:.0} s {:.2} GB ({})", p.at_s, p.rss_mb / 1000.0, p.sockets)).collect();
+        println!("- {} episodes: {}", r.concurrent, points.join(", "));
+    }
     println!("\nCoordinator CPU per step by stage, ms (thread CPU time; `other` is what no stage counts)\n");
     let stages: Vec<&str> = report.rows.first().map(|r| r.cpu_ms_per_step_by_stage.iter().map(|s| s.stage).collect()).unwrap_or_default();
     println!("| episodes at once | {} |", stages.join(" | "));
