@@ -23,6 +23,8 @@ const SIGNATURE: &[u8; 8] = b"\x89PNG\r\n\x1a\n";
 const WINDOW: usize = 32 * 1024;
 /// The inflater's output buffer, the window included: a few screen rows past it.
 const BUFFER: usize = 256 * 1024;
+/// The longest side taken, in pixels.
+const MAX_SIDE: usize = 65_535;
 
 /// What a PNG's header says about its samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -118,7 +120,8 @@ impl<'a> PngRows<'a> {
                         6 => Samples::Rgba,
                         other => return Err(ImageError(format!("the PNG's colour type {other} is not one PNG defines"))),
                     };
-                    if depth != 8 || interlace != 0 {
+                    // Sides past any screen's are left to a general decoder and its limits.
+                    if depth != 8 || interlace != 0 || width > MAX_SIDE || height > MAX_SIDE {
                         return Ok(None);
                     }
                     header = Some((width, height, samples));
@@ -398,6 +401,13 @@ mod tests {
             e.write_header().unwrap().write_image_data(&[0u8; 8]).unwrap();
         }
         assert!(PngRows::open(&sixteen).unwrap().is_none());
+        // A header claiming a side past any screen's (CRC kept right) is left to a general decoder.
+        let mut huge = good.clone();
+        huge[16..20].copy_from_slice(&1_000_000u32.to_be_bytes());
+        let mut hasher = crc32fast::Hasher::new();
+        hasher.update(&huge[12..29]);
+        huge[29..33].copy_from_slice(&hasher.finalize().to_be_bytes());
+        assert!(PngRows::open(&huge).unwrap().is_none());
     }
 
     #[test]
