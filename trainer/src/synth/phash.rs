@@ -372,18 +372,8 @@ fn decode(bytes: &[u8], want: Want) -> Result<Decoded, ImageError> {
 /// the RGB decoder.
 fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageError> {
     if let Some(png) = PngRows::open(bytes)? {
-        let mut lut = IDENTITY;
-        for (i, c) in png.palette.iter().take(256).enumerate() {
-            lut[i] = l24(c[0], c[1], c[2]);
-        }
-        let samples = match png.samples {
-            Samples::Indexed => RowSamples::Indexed,
-            Samples::Grey => RowSamples::Grey,
-            Samples::GreyAlpha => RowSamples::GreyAlpha,
-            Samples::Rgb => RowSamples::Colour(3),
-            Samples::Rgba => RowSamples::Colour(4),
-        };
-        let mut luma = LumaRows::new(png.width, png.height, samples, lut, want);
+        let lut = luma_table(png.palette.iter().copied());
+        let mut luma = LumaRows::new(png.width, png.height, png.samples, lut, want);
         png.for_each_row(|raw| luma.push(raw))?;
         return luma.finish().map(Some);
     }
@@ -399,17 +389,14 @@ fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageErr
     }
     let (w, h) = (reader.info().width as usize, reader.info().height as usize);
     let samples = match color {
-        png::ColorType::Indexed => RowSamples::Indexed,
-        png::ColorType::Grayscale => RowSamples::Grey,
-        png::ColorType::GrayscaleAlpha => RowSamples::GreyAlpha,
-        png::ColorType::Rgb | png::ColorType::Rgba => RowSamples::Colour(color.samples()),
+        png::ColorType::Indexed => Samples::Indexed,
+        png::ColorType::Grayscale => Samples::Grey,
+        png::ColorType::GrayscaleAlpha => Samples::GreyAlpha,
+        png::ColorType::Rgb => Samples::Rgb,
+        png::ColorType::Rgba => Samples::Rgba,
     };
-    let mut lut = IDENTITY;
-    if let Some(palette) = reader.info().palette.as_ref() {
-        for (i, c) in palette.chunks_exact(3).take(256).enumerate() {
-            lut[i] = l24(c[0], c[1], c[2]);
-        }
-    }
+    let palette = reader.info().palette.as_deref().unwrap_or_default();
+    let lut = luma_table(palette.chunks_exact(3).map(|c| [c[0], c[1], c[2]]));
     let line = reader.output_line_size(reader.info().width).ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
     let mut raw = vec![0u8; line];
     let mut luma = LumaRows::new(w, h, samples, lut, want);
@@ -419,24 +406,20 @@ fn decode_png_rows(bytes: &[u8], want: Want) -> Result<Option<Decoded>, ImageErr
     luma.finish().map(Some)
 }
 
-/// How a decoded row's samples make Pillow's `L`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum RowSamples {
-    /// Palette indices, through the palette's luma table.
-    Indexed,
-    /// Grey levels as they are.
-    Grey,
-    /// Grey and alpha: the grey.
-    GreyAlpha,
-    /// RGB with this many samples a pixel (3, or 4 with alpha): `l24`.
-    Colour(usize),
+/// A palette's entries as Pillow's `L`, indexed as the palette (identity past its end).
+fn luma_table(palette: impl Iterator<Item = [u8; 3]>) -> [u8; 256] {
+    let mut lut = IDENTITY;
+    for (slot, c) in lut.iter_mut().zip(palette) {
+        *slot = l24(c[0], c[1], c[2]);
+    }
+    lut
 }
 
 /// Rows of one image turned into what `want` asks for, one at a time.
 struct LumaRows {
     width: usize,
     height: usize,
-    samples: RowSamples,
+    samples: Samples,
     lut: [u8; 256],
     want: Want,
     grey: Vec<u8>,
@@ -447,8 +430,8 @@ struct LumaRows {
 }
 
 impl LumaRows {
-    fn new(width: usize, height: usize, samples: RowSamples, lut: [u8; 256], want: Want) -> LumaRows {
-        let converted = matches!(samples, RowSamples::GreyAlpha | RowSamples::Colour(_));
+    fn new(width: usize, height: usize, samples: Samples, lut: [u8; 256], want: Want) -> LumaRows {
+        let converted = !matches!(samples, Samples::Indexed | Samples::Grey);
         LumaRows {
             width,
             height,
@@ -467,17 +450,18 @@ impl LumaRows {
     fn push(&mut self, raw: &[u8]) {
         let w = self.width;
         let row: &[u8] = match self.samples {
-            RowSamples::Indexed | RowSamples::Grey => &raw[..w],
-            RowSamples::GreyAlpha => {
+            Samples::Indexed | Samples::Grey => &raw[..w],
+            Samples::GreyAlpha => {
                 self.grey.iter_mut().zip(raw.chunks_exact(2)).for_each(|(g, p)| *g = p[0]);
                 &self.grey
             }
-            RowSamples::Colour(n) => {
+            Samples::Rgb | Samples::Rgba => {
+                let n = self.samples.bytes();
                 self.grey.iter_mut().zip(raw.chunks_exact(n)).for_each(|(g, p)| *g = l24(p[0], p[1], p[2]));
                 &self.grey
             }
         };
-        let table = if self.samples == RowSamples::Indexed { &self.lut } else { &IDENTITY };
+        let table = if self.samples == Samples::Indexed { &self.lut } else { &IDENTITY };
         let row_runs = self.runs.next(row, table);
         if self.want.luma {
             match row_runs {

@@ -10,8 +10,8 @@
 //! that stays in cache, not into a whole-image buffer. Layouts this does not take (interlaced,
 //! other bit depths) are `None`, for a general decoder.
 //!
-//! Used by the synthesis pHash, whose inputs are palette screenshots (one byte a pixel: 0.67
-//! against the `png` crate's 0.89 ms a screen on the shipped ones). Not by [`super::decode_rgbx`]:
+//! Used by the synthesis pHash, whose inputs are palette screenshots (one byte a pixel:
+//! 0.63–0.75 against the `png` crate's 0.94–1.09 ms a screen on the shipped ones). Not by [`super::decode_rgbx`]:
 //! on 1920x1080 RGB frames the `png` crate's SIMD unfiltering of three-byte pixels is faster
 //! (3.1 against 4.0 ms, one command).
 
@@ -340,6 +340,17 @@ mod tests {
         out
     }
 
+    /// `bytes` with IHDR's field at `offset` (from the chunk's data) set to `value`, its CRC kept
+    /// right.
+    fn with_ihdr_field(bytes: &[u8], offset: usize, value: u32) -> Vec<u8> {
+        let mut out = bytes.to_vec();
+        out[16 + offset..20 + offset].copy_from_slice(&value.to_be_bytes());
+        let mut hasher = crc32fast::Hasher::new();
+        hasher.update(&out[12..29]);
+        out[29..33].copy_from_slice(&hasher.finalize().to_be_bytes());
+        out
+    }
+
     fn rows_of(bytes: &[u8]) -> Vec<Vec<u8>> {
         let reader = PngRows::open(bytes).unwrap().unwrap();
         let mut rows = Vec::new();
@@ -402,12 +413,7 @@ mod tests {
         }
         assert!(PngRows::open(&sixteen).unwrap().is_none());
         // A header claiming a side past any screen's (CRC kept right) is left to a general decoder.
-        let mut huge = good.clone();
-        huge[16..20].copy_from_slice(&1_000_000u32.to_be_bytes());
-        let mut hasher = crc32fast::Hasher::new();
-        hasher.update(&huge[12..29]);
-        huge[29..33].copy_from_slice(&hasher.finalize().to_be_bytes());
-        assert!(PngRows::open(&huge).unwrap().is_none());
+        assert!(PngRows::open(&with_ihdr_field(&good, 0, 1_000_000)).unwrap().is_none());
     }
 
     #[test]
@@ -416,12 +422,7 @@ mod tests {
         let (w, h) = (16, 8);
         let px = pixels(w, h, 1, 3);
         let short = encode(w, h / 2, png::ColorType::Grayscale, png::Filter::Sub, &px[..w * h / 2], None);
-        let mut bytes = short.clone();
-        // Rewrite IHDR's height to 8 and its CRC.
-        bytes[20..24].copy_from_slice(&(h as u32).to_be_bytes());
-        let mut hasher = crc32fast::Hasher::new();
-        hasher.update(&bytes[12..29]);
-        bytes[29..33].copy_from_slice(&hasher.finalize().to_be_bytes());
+        let bytes = with_ihdr_field(&short, 4, h as u32);
         let reader = PngRows::open(&bytes).unwrap().unwrap();
         let e = reader.for_each_row(|_| {}).unwrap_err().0;
         assert!(e.contains("after 4 of its 8 rows"), "{e}");
