@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use harness::geometry::{smart_resize, ResizeParams};
-use harness::model::image::{decode_rgbx, encode_jpeg_rgbx, prepare, resize_rgbx};
+use harness::model::image::{decode_rgbx, encode_jpeg_rgbx, jpeg, prepare, resize_rgbx};
 use harness::model::ImagePolicy;
 use harness::Size;
 
@@ -75,7 +75,7 @@ fn main() {
         }
     }
     let total = t.elapsed().as_secs_f64();
-    let (mut decode, mut resize, mut encode) = (0.0, 0.0, 0.0);
+    let (mut decode, mut resize, mut encode, mut baseline, mut own) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for (_, png, _, target) in &cases {
         let t0 = Instant::now();
         let (px, size) = decode_rgbx(png).unwrap();
@@ -84,9 +84,21 @@ fn main() {
         let t2 = Instant::now();
         let _ = encode_jpeg_rgbx(&small, *target, 95).unwrap();
         let t3 = Instant::now();
+        // The encoder precritic used before its own: `jpeg-encoder`, at Pillow's settings.
+        let mut out = Vec::with_capacity(small.len() / 16);
+        let mut other = jpeg_encoder::Encoder::new(&mut out, 95);
+        other.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+        other.encode(&small, target.width as u16, target.height as u16, jpeg_encoder::ColorType::Rgba).unwrap();
+        let t4 = Instant::now();
+        // precritic's own encoder whichever the build's is (with `turbojpeg`, the one above is
+        // libjpeg-turbo).
+        let _ = jpeg::encode(&small, *target, 4, 95).unwrap();
+        let t5 = Instant::now();
         decode += (t1 - t0).as_secs_f64();
         resize += (t2 - t1).as_secs_f64();
         encode += (t3 - t2).as_secs_f64();
+        baseline += (t4 - t3).as_secs_f64();
+        own += (t5 - t4).as_secs_f64();
     }
     let per = |x: f64, k: f64| x / k * 1000.0;
     println!("{} screenshots x {rounds} rounds, one thread, PNG -> smart-resize (LANCZOS) -> JPEG q95", cases.len());
@@ -98,6 +110,16 @@ fn main() {
         per(encode, cases.len() as f64),
         bytes as f64 / n / 1000.0
     );
+    let images = cases.len() as f64;
+    println!(
+        "the same pixels to JPEG: `model::image::jpeg` {:.2} ms/image, `jpeg-encoder` {:.2} ({:.2}x)",
+        per(own, images),
+        per(baseline, images),
+        baseline / own
+    );
+    if cfg!(feature = "turbojpeg") {
+        println!("  libjpeg-turbo (this build's encoder) {:.2} ms/image: `model::image::jpeg` is {:.2}x its speed", per(encode, images), encode / own);
+    }
 
     let python = std::env::var("PRECRITIC_PIL_PYTHON").unwrap_or_else(|_| "python3".into());
     let input = serde_json::json!({

@@ -29,9 +29,10 @@
 //! - Read secrets from the environment or write them anywhere.
 //!
 //! # Feature flags
-//! - `turbojpeg`: JPEG encoding of screenshots for model calls through libjpeg-turbo (built from
-//!   the `turbojpeg` crate's sources; needs cmake and nasm) instead of the pure-Rust
-//!   `jpeg-encoder`; off by default, so the default build needs no C toolchain beyond cargo's.
+//! - `turbojpeg`: JPEG encoding of screenshots for model calls through libjpeg-turbo itself (built
+//!   from the `turbojpeg` crate's sources; needs cmake and nasm) instead of
+//!   [`model::image::jpeg`], which writes the same bytes as Pillow's libjpeg-turbo; off by
+//!   default, so the default build needs no C toolchain beyond cargo's.
 
 pub mod action;
 pub mod component;

@@ -86,3 +86,36 @@ fn lanczos_resizes_stay_within_the_tolerance_of_pillows() {
         assert!((0.9..=1.1).contains(&ratio), "{name}: {} bytes against Pillow's {pil_bytes}", bytes.len());
     }
 }
+
+/// The bytes Pillow writes for `img.save(buf, "JPEG", quality=Q)`, from the same pixels
+/// (`scripts/golden_jpeg.py`, `harness/tests/data/jpeg/cases.json`): OS-Oracle's API client
+/// sends each screenshot so at 95. Set `PRECRITIC_JPEG_DUMP=DIR` to write ours beside the
+/// script's `--dump DIR` for a byte-by-byte comparison.
+#[test]
+fn jpegs_are_the_bytes_pillow_writes() {
+    let meta: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(root().join("harness/tests/data/jpeg/cases.json")).unwrap()).unwrap();
+    let cases = meta["cases"].as_array().unwrap();
+    assert!(cases.len() >= 20, "the screens, qualities and edge sizes");
+    let dump = std::env::var_os("PRECRITIC_JPEG_DUMP").map(PathBuf::from);
+    let mut wrong = Vec::new();
+    for c in cases {
+        let name = c["name"].as_str().unwrap();
+        let source = c["source"].as_str().unwrap();
+        let (w, h) = (c["width"].as_u64().unwrap() as u32, c["height"].as_u64().unwrap() as u32);
+        let rgb = if source.starts_with("noise") { noise(w, h) } else { decode_rgb(&std::fs::read(root().join(source)).unwrap()).unwrap() };
+        assert_eq!(rgb.dimensions(), (w, h), "{name}");
+        let quality = c["quality"].as_u64().unwrap() as u8;
+        let ours = harness::model::image::encode_jpeg(&rgb, quality).unwrap();
+        let rgbx: Vec<u8> = rgb.as_raw().chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 0]).collect();
+        assert_eq!(harness::model::image::encode_jpeg_rgbx(&rgbx, Size::new(w, h), quality).unwrap(), ours, "{name}: RGB and RGBX encode alike");
+        if let Some(dir) = &dump {
+            std::fs::create_dir_all(dir).unwrap();
+            std::fs::write(dir.join(format!("{name}.ours.jpg")), &ours).unwrap();
+        }
+        let sha = harness::observation::hex_sha256(&ours);
+        if sha != c["sha256"].as_str().unwrap() {
+            wrong.push(format!("{name}: {} bytes, Pillow's {}", ours.len(), c["bytes"]));
+        }
+    }
+    assert!(wrong.is_empty(), "not Pillow's bytes (Pillow {}, libjpeg-turbo {}):\n{}", meta["pillow"], meta["libjpeg_turbo"], wrong.join("\n"));
+}

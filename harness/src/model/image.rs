@@ -3,10 +3,11 @@
 //! OS-Oracle's API path (`inferencer.OaiInferencer._convert_messages_openai`) resizes every
 //! image with its critic `smart_resize` bounds using PIL's LANCZOS filter and re-encodes it as a
 //! JPEG at quality 95. This does the same with `fast_image_resize` (SIMD convolution on the scheme
-//! Pillow uses: a Lanczos-3 kernel widened by the scale, 8-bit passes) and `jpeg-encoder` (SIMD,
-//! baseline, 4:2:0 like Pillow's default). Sizes match exactly; pixels differ from Pillow's by at
-//! most a few levels (the tolerance is measured in `harness/tests/image_parity.rs` against
-//! goldens that `scripts/golden_lanczos.py` makes with Pillow itself).
+//! Pillow uses: a Lanczos-3 kernel widened by the scale, 8-bit passes) and [`jpeg`] (our own
+//! encoder, which writes the bytes Pillow writes for the same pixels). Sizes match exactly;
+//! resized pixels differ from Pillow's by at most a few levels (the tolerance is measured in
+//! `harness/tests/image_parity.rs` against goldens that `scripts/golden_lanczos.py` makes with
+//! Pillow itself); the JPEG of given pixels is Pillow's to the byte (`scripts/golden_jpeg.py`).
 //!
 //! Pixels travel as RGBX (four bytes, the fourth ignored) from the PNG decoder through the
 //! resizer to the encoder: both SIMD kernels are fastest on four channels, and no pass converts.
@@ -102,6 +103,7 @@ fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size,
     Ok(dst.into_vec())
 }
 
+pub mod jpeg;
 pub mod png_rows;
 
 /// Pixel buffers handed from one preparation to the next.
@@ -285,42 +287,30 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
     Ok((out, size))
 }
 
-/// Encode RGB pixels as a baseline JPEG of `quality` (1–100).
+/// Encode RGB pixels as a baseline JPEG of `quality` (1–100), the bytes Pillow writes ([`jpeg`]).
 pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, ImageError> {
-    encode_jpeg_pixels(img.as_raw(), Size::new(img.width(), img.height()), jpeg_encoder::ColorType::Rgb, quality)
+    encode_jpeg_pixels(img.as_raw(), Size::new(img.width(), img.height()), 3, quality)
 }
 
 /// Encode RGBX pixels (the fourth byte ignored) as a baseline JPEG of `quality`.
 pub fn encode_jpeg_rgbx(px: &[u8], size: Size, quality: u8) -> Result<Vec<u8>, ImageError> {
-    encode_jpeg_pixels(px, size, jpeg_encoder::ColorType::Rgba, quality)
+    encode_jpeg_pixels(px, size, 4, quality)
 }
 
-/// With the `turbojpeg` feature: libjpeg-turbo (the encoder Pillow links), 4:2:0 as Pillow's
-/// default, about 3x faster than `jpeg-encoder` here.
+/// With the `turbojpeg` feature: libjpeg-turbo itself (the encoder Pillow links), 4:2:0 as
+/// Pillow's default.
 #[cfg(feature = "turbojpeg")]
-fn encode_jpeg_pixels(px: &[u8], size: Size, kind: jpeg_encoder::ColorType, quality: u8) -> Result<Vec<u8>, ImageError> {
-    let (format, bpp) = match kind {
-        jpeg_encoder::ColorType::Rgb => (turbojpeg::PixelFormat::RGB, 3),
-        _ => (turbojpeg::PixelFormat::RGBX, 4),
-    };
+fn encode_jpeg_pixels(px: &[u8], size: Size, bytes_per_pixel: usize, quality: u8) -> Result<Vec<u8>, ImageError> {
+    let format = if bytes_per_pixel == 3 { turbojpeg::PixelFormat::RGB } else { turbojpeg::PixelFormat::RGBX };
     let (w, h) = (size.width as usize, size.height as usize);
-    let image = turbojpeg::Image { pixels: px, width: w, pitch: w * bpp, height: h, format };
+    let image = turbojpeg::Image { pixels: px, width: w, pitch: w * bytes_per_pixel, height: h, format };
     let out = turbojpeg::compress(image, i32::from(quality.clamp(1, 100)), turbojpeg::Subsamp::Sub2x2).map_err(|e| ImageError(e.to_string()))?;
     Ok(out.to_vec())
 }
 
 #[cfg(not(feature = "turbojpeg"))]
-fn encode_jpeg_pixels(px: &[u8], size: Size, kind: jpeg_encoder::ColorType, quality: u8) -> Result<Vec<u8>, ImageError> {
-    let (Ok(w16), Ok(h16)) = (u16::try_from(size.width), u16::try_from(size.height)) else {
-        return Err(ImageError(format!("{size} is beyond JPEG's 65535-pixel sides")));
-    };
-    let mut out = Vec::with_capacity(px.len() / 16);
-    let mut encoder = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
-    // Pillow's defaults: 4:2:0 chroma subsampling, standard Huffman tables.
-    encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
-    encoder.set_optimized_huffman_tables(false);
-    encoder.encode(px, w16, h16, kind).map_err(|e| ImageError(e.to_string()))?;
-    Ok(out)
+fn encode_jpeg_pixels(px: &[u8], size: Size, bytes_per_pixel: usize, quality: u8) -> Result<Vec<u8>, ImageError> {
+    jpeg::encode(px, size, bytes_per_pixel, quality)
 }
 
 /// `shot` prepared under `policy`, once per screenshot and policy (see the module docs).
