@@ -8,11 +8,14 @@
 //!
 //! Why not the `jpeg-encoder` crate (the well-kept pure-Rust one, used before this): its output
 //! is a valid JPEG but not Pillow's (its own DCT and rounding), and at screenshot sizes it was
-//! the largest part of a coordinator's step (18–27 ms at 1876x1036). libjpeg-turbo itself (the
-//! `turbojpeg` feature) needs cmake and nasm to build. What makes this one fast: the DCT and the
-//! quantisation run on eight lanes at once as plain loops the compiler vectorises, the division
-//! by each quantiser is a multiplication, and the entropy coder skips zero coefficients by a
-//! bit mask and writes 32 bits at a time when none of their bytes needs stuffing.
+//! the largest part of a coordinator's step (17–21 ms at 1876x1036 in `perf fleet`; this one
+//! 2.6–2.7x faster on the same pixels, 0.71–0.84x libjpeg-turbo's speed). libjpeg-turbo itself
+//! (the `turbojpeg` feature) needs cmake and nasm to build. What makes this one fast: eight
+//! blocks go through the DCT and the quantisation at once, one a vector lane, as plain loops
+//! that `pulp` has compiled for the widest vector unit it finds (AVX2 where there is one, picked
+//! at run time; the same code without it elsewhere); the division by each quantiser is a
+//! multiplication; the entropy coder skips zero coefficients by a bit mask and writes 32 bits at
+//! a time when none of their bytes needs stuffing.
 //!
 //! The edges follow libjpeg exactly, since they change bytes: the last column and row are
 //! repeated out to whole blocks (chroma is averaged from repeated columns but repeated as rows),
@@ -77,13 +80,17 @@ pub fn encode(px: &[u8], size: Size, bytes_per_pixel: usize, quality: u8) -> Res
     if px.len() != expected {
         return Err(ImageError(format!("{} bytes of pixels for a {size} image of {bytes_per_pixel} bytes a pixel ({expected} expected)", px.len())));
     }
+    encode_on(pulp::Arch::new(), px, size, bytes_per_pixel, quality)
+}
+
+/// [`encode`] on the vector unit `arch` (the code compiled again for it).
+fn encode_on(arch: pulp::Arch, px: &[u8], size: Size, bytes_per_pixel: usize, quality: u8) -> Result<Vec<u8>, ImageError> {
+    let (w, h) = (size.width as usize, size.height as usize);
     let luma = QuantTable::new(&LUMA_QUANT, quality);
     let chroma = QuantTable::new(&CHROMA_QUANT, quality);
     let mut out = Vec::with_capacity(w * h / 3 + 1024);
     write_headers(&mut out, size, &luma, &chroma);
     let mut coder = EntropyCoder::new(out);
-    // Compiled again for the CPU's widest vectors (AVX2 where there is one), picked at run time.
-    let arch = pulp::Arch::new();
     match bytes_per_pixel {
         3 => arch.dispatch(Scan::<3> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder }),
         4 => arch.dispatch(Scan::<4> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder }),
@@ -433,6 +440,21 @@ struct Group {
     nonzero: [u64; LANES],
 }
 
+/// Bit `b` set where lane `b` of `q` is nonzero: four lanes to a 64-bit word, each lane's top
+/// bit set if any of its bits is, the four top bits gathered by one multiplication (each lands
+/// at bit 48 plus its lane; the cross terms fall below bit 36 or past bit 63).
+#[inline(always)]
+fn nonzero_lanes(q: &[i16; LANES]) -> u8 {
+    let mut lanes = 0u8;
+    for (half, four) in q.chunks_exact(4).enumerate() {
+        let word = four.iter().enumerate().fold(0u64, |w, (i, &v)| w | u64::from(v as u16) << (16 * i));
+        let tops = (((word & 0x7FFF_7FFF_7FFF_7FFF) + 0x7FFF_7FFF_7FFF_7FFF) | word) & 0x8000_8000_8000_8000;
+        let gathered = ((tops >> 15).wrapping_mul((1 << 48) | (1 << 33) | (1 << 18) | (1 << 3)) >> 48) & 0xF;
+        lanes |= (gathered as u8) << (4 * half);
+    }
+    lanes
+}
+
 /// The 8x8 bit matrix in `x` (bit `j` of byte `i`) transposed (to bit `i` of byte `j`).
 #[inline(always)]
 fn transpose_bits(mut x: u64) -> u64 {
@@ -483,7 +505,7 @@ fn transform_row(samples: &[u8], stride: usize, table: &QuantTable, groups: &mut
             // byte `b` is lane `b`'s eight.
             let mut bytes = [0u8; 8];
             for (byte, q) in bytes.iter_mut().zip(eight) {
-                *byte = q.iter().enumerate().fold(0u8, |m, (b, &v)| m | (u8::from(v != 0) << b));
+                *byte = nonzero_lanes(q);
             }
             let by_lane = transpose_bits(u64::from_le_bytes(bytes));
             for (b, mask) in nonzero.iter_mut().enumerate() {
@@ -654,6 +676,29 @@ mod tests {
             assert_eq!(groups[0].coefficients[0][lane], ((4608 + 64) / 128) as i16);
             assert!(groups[0].coefficients[1..].iter().all(|c| c[lane] == 0));
             assert_eq!(groups[0].nonzero[lane], 1);
+        }
+    }
+
+    #[test]
+    fn the_code_without_wide_vectors_writes_the_same_bytes() {
+        // Where pulp finds no AVX2 the same loops run compiled for the baseline: same bytes.
+        let (w, h) = (203usize, 77usize);
+        let px: Vec<u8> = (0..w * h * 3).map(|i| ((i * 7919) ^ (i >> 5) ^ (i / w * 31)) as u8).collect();
+        let size = Size::new(w as u32, h as u32);
+        for quality in [1, 50, 95, 100] {
+            let wide = encode_on(pulp::Arch::new(), &px, size, 3, quality).unwrap();
+            let plain = encode_on(pulp::Arch::Scalar, &px, size, 3, quality).unwrap();
+            assert_eq!(wide, plain, "quality {quality}");
+        }
+    }
+
+    #[test]
+    fn nonzero_lanes_are_found_in_every_pattern() {
+        for pattern in 0..=255u8 {
+            for value in [1i16, -1, 0x4000, -0x8000, 0x7FFF, 0x0100, 0x8000u16 as i16] {
+                let q: [i16; LANES] = std::array::from_fn(|b| if pattern >> b & 1 == 1 { value } else { 0 });
+                assert_eq!(nonzero_lanes(&q), pattern, "{pattern:08b} of {value}");
+            }
         }
     }
 
