@@ -8,8 +8,8 @@
 //!
 //! Why not the `jpeg-encoder` crate (the well-kept pure-Rust one, used before this): its output
 //! is a valid JPEG but not Pillow's (its own DCT and rounding), and at screenshot sizes it was
-//! the largest part of a coordinator's step (17–21 ms at 1876x1036 in `perf fleet`; this one
-//! 2.6–2.7x faster on the same pixels, 0.71–0.84x libjpeg-turbo's speed). libjpeg-turbo itself
+//! the largest part of a coordinator's step (17–21 ms at 1876x1036 in `perf fleet`; this one is
+//! 2.3–2.7x its speed on the same pixels, 0.71–0.84x libjpeg-turbo's). libjpeg-turbo itself
 //! (the `turbojpeg` feature) needs cmake and nasm to build. What makes this one fast: eight
 //! blocks go through the DCT and the quantisation at once, one a vector lane, as plain loops
 //! that `pulp` has compiled for the widest vector unit it finds (AVX2 where there is one, picked
