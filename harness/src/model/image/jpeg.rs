@@ -235,25 +235,35 @@ impl EntropyCoder {
                 self.out.extend_from_slice(&word.to_be_bytes());
             } else {
                 for byte in word.to_be_bytes() {
-                    self.out.push(byte);
-                    if byte == 0xFF {
-                        self.out.push(0x00);
-                    }
+                    self.push_stuffed(byte);
                 }
             }
         }
+    }
+
+    /// One byte of entropy-coded data, a 0x00 after a 0xFF (so it reads as no marker).
+    #[inline(always)]
+    fn push_stuffed(&mut self, byte: u8) {
+        self.out.push(byte);
+        if byte == 0xFF {
+            self.out.push(0x00);
+        }
+    }
+
+    /// `dc` as its difference to `last_dc`, which it then becomes.
+    #[inline(always)]
+    fn dc(&mut self, dc: i16, last_dc: &mut i16, codes: &HuffmanCodes) {
+        let (bits, n) = magnitude(i32::from(dc) - i32::from(*last_dc));
+        *last_dc = dc;
+        let (code, len) = codes.get(n as usize);
+        self.put((code << n) | bits, len + n);
     }
 
     /// Lane `lane` of `group`: one block's quantised coefficients, the DC as a difference to
     /// `last_dc`, the zero ones skipped by the group's masks.
     #[inline(always)]
     fn block(&mut self, group: &Group, lane: usize, last_dc: &mut i16, dc: &HuffmanCodes, ac: &HuffmanCodes) {
-        let first = group.coefficients[0][lane];
-        let diff = i32::from(first) - i32::from(*last_dc);
-        *last_dc = first;
-        let (bits, n) = magnitude(diff);
-        let (code, len) = dc.get(n as usize);
-        self.put((code << n) | bits, len + n);
+        self.dc(group.coefficients[0][lane], last_dc, dc);
         let mut nonzero = group.nonzero[lane] & !1;
         let mut previous = 0u32;
         while nonzero != 0 {
@@ -279,10 +289,7 @@ impl EntropyCoder {
     /// A block outside the image: `dc` and no other coefficient.
     #[inline(always)]
     fn dc_only(&mut self, dc: i16, last_dc: &mut i16, dcs: &HuffmanCodes, ac: &HuffmanCodes) {
-        let (bits, n) = magnitude(i32::from(dc) - i32::from(*last_dc));
-        *last_dc = dc;
-        let (code, len) = dcs.get(n as usize);
-        self.put((code << n) | bits, len + n);
+        self.dc(dc, last_dc, dcs);
         let (code, len) = ac.get(0x00);
         self.put(code, len);
     }
@@ -293,11 +300,7 @@ impl EntropyCoder {
         self.put((1 << pad) - 1, pad);
         let bytes = self.pending / 8;
         for i in (0..bytes).rev() {
-            let byte = (self.acc >> (i * 8)) as u8;
-            self.out.push(byte);
-            if byte == 0xFF {
-                self.out.push(0x00);
-            }
+            self.push_stuffed((self.acc >> (i * 8)) as u8);
         }
         self.out
     }
