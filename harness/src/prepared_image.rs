@@ -53,10 +53,8 @@ impl ImageData {
     /// engine: a UI-TARS request carries some 4 MB of history screenshots, which the scalar engine
     /// took ~3.9 ms to encode and this takes ~0.65 ms (one command, this 2-core machine).
     pub fn append_base64(&self, out: &mut Vec<u8>) {
-        let start = out.len();
-        out.resize(start + self.base64_len(), 0);
-        let written = base64_simd::STANDARD.encode(&self.bytes, base64_simd::Out::from_slice(&mut out[start..])).len();
-        out.truncate(start + written);
+        // Into the spare capacity: zeroing megabytes first to overwrite them cost as much again.
+        base64_simd::STANDARD.encode_append(&self.bytes, out);
     }
 
     /// Length of [`ImageData::append_base64`]'s text.

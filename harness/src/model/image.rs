@@ -97,10 +97,26 @@ fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size,
     let src = fr::images::Image::from_vec_u8(size.width, size.height, px, kind).map_err(|e| ImageError(e.to_string()))?;
     let len = target.width as usize * target.height as usize * kind.size();
     let mut dst = fr::images::Image::from_vec_u8(target.width, target.height, scratch::take(len), kind).map_err(|e| ImageError(e.to_string()))?;
-    let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Lanczos3)).use_alpha(false);
+    let lanczos = fr::Filter::new("Lanczos3, one sine a tap", lanczos3, 3.0).map_err(|e| ImageError(e.to_string()))?;
+    let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Custom(lanczos))).use_alpha(false);
     resizer.resize(&src, &mut dst, &options).map_err(|e| ImageError(e.to_string()))?;
     scratch::give(src.into_vec());
     Ok(dst.into_vec())
+}
+
+/// Lanczos-3, `sinc(x) * sinc(x / 3)` (Pillow's and `fast_image_resize`'s), from one sine: with
+/// `t = sin(πx/3)`, `sin(πx) = 3t - 4t³`. The weights are computed afresh for every resize (two
+/// sines a tap cost half a millisecond a 1920x1080 screenshot); this halves that.
+fn lanczos3(x: f64) -> f64 {
+    if x == 0.0 {
+        return 1.0;
+    }
+    if !(-3.0..3.0).contains(&x) {
+        return 0.0;
+    }
+    let third = std::f64::consts::PI * x / 3.0;
+    let t = third.sin();
+    t * (3.0 - 4.0 * t * t) * t / (3.0 * third * third)
 }
 
 pub mod jpeg;
@@ -230,6 +246,9 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
         let mut d = png::Decoder::new(std::io::Cursor::new(bytes));
         d.set_transformations(png::Transformations::EXPAND | png::Transformations::STRIP_16);
         let mut reader = d.read_info().map_err(|e| ImageError(e.to_string()))?;
+        if reader.output_color_type() == (png::ColorType::Rgb, png::BitDepth::Eight) && !reader.info().interlaced {
+            return decode_rgb_png_rows(reader);
+        }
         let len = reader.output_buffer_size().ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
         let mut buf = scratch::take(len);
         let info = reader.next_frame(&mut buf).map_err(|e| ImageError(e.to_string()))?;
@@ -240,9 +259,7 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
         let rgbx = match info.color_type {
             png::ColorType::Rgb => {
                 let mut out = scratch::take(pixels * 4);
-                for (o, p) in out.chunks_exact_mut(4).zip(buf.chunks_exact(3)) {
-                    o.copy_from_slice(&[p[0], p[1], p[2], 255]);
-                }
+                widen_rgb(&buf, &mut out);
                 scratch::give(buf);
                 out
             }
@@ -280,11 +297,79 @@ pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
     }
     let rgb = decode_rgb(bytes)?;
     let size = Size::new(rgb.width(), rgb.height());
-    let mut out = Vec::with_capacity(rgb.as_raw().len() / 3 * 4);
-    for p in rgb.as_raw().chunks_exact(3) {
-        out.extend_from_slice(&[p[0], p[1], p[2], 255]);
+    let mut out = scratch::take(rgb.as_raw().len() / 3 * 4);
+    widen_rgb(rgb.as_raw(), &mut out);
+    Ok((out, size))
+}
+
+/// An opaque 8-bit RGB PNG (what screenshots are), a row at a time: each row is widened while it
+/// is still in cache, and no whole-image RGB buffer is written and read back.
+fn decode_rgb_png_rows<R: std::io::BufRead + std::io::Seek>(mut reader: png::Reader<R>) -> Result<(Vec<u8>, Size), ImageError> {
+    let (width, height) = (reader.info().width, reader.info().height);
+    let size = Size::new(width, height);
+    let row_len = width as usize * 3;
+    let len = (row_len / 3).checked_mul(4).and_then(|w| w.checked_mul(height as usize)).ok_or_else(|| ImageError("a PNG too large to decode".into()))?;
+    let mut out = scratch::take(len);
+    let mut row = vec![0u8; row_len];
+    for (y, out_row) in out.chunks_exact_mut(width as usize * 4).enumerate() {
+        reader.read_row(&mut row).map_err(|e| ImageError(e.to_string()))?.ok_or_else(|| ImageError(format!("the PNG ends after {y} of its {height} rows")))?;
+        widen_rgb(&row, out_row);
+    }
+    // The end of the image data (its checksum, trailing chunks).
+    if reader.read_row(&mut row).map_err(|e| ImageError(e.to_string()))?.is_some() {
+        return Err(ImageError("a PNG with more rows than its header says".into()));
     }
     Ok((out, size))
+}
+
+/// `rgb`'s pixels into `rgbx` with the fourth byte 255, as many as both hold. A byte shuffle of
+/// four pixels at a time where the CPU has one (SSSE3: every x86-64 of the last 15 years); the
+/// plain loop costs four times as much (1.2 against 0.3 ms at 1920x1080).
+fn widen_rgb(rgb: &[u8], rgbx: &mut [u8]) {
+    let pixels = (rgb.len() / 3).min(rgbx.len() / 4);
+    let (rgb, rgbx) = (&rgb[..pixels * 3], &mut rgbx[..pixels * 4]);
+    // Four pixels a step read 16 bytes of which 12 are theirs, so the steps stop where 16 remain.
+    let shuffled = widen_rgb_shuffled(rgb, rgbx);
+    for (o, p) in rgbx[shuffled * 4..].chunks_exact_mut(4).zip(rgb[shuffled * 3..].chunks_exact(3)) {
+        o.copy_from_slice(&[p[0], p[1], p[2], 255]);
+    }
+}
+
+/// The pixels [`widen_rgb`]'s shuffle did (0 without SSSE3).
+#[cfg(target_arch = "x86_64")]
+fn widen_rgb_shuffled(rgb: &[u8], rgbx: &mut [u8]) -> usize {
+    use pulp::bytemuck::cast;
+    use std::arch::x86_64::__m128i;
+    struct Steps<'a> {
+        simd: pulp::x86::V2,
+        rgb: &'a [u8],
+        rgbx: &'a mut [u8],
+        count: usize,
+    }
+    impl pulp::NullaryFnOnce for Steps<'_> {
+        type Output = usize;
+        #[inline(always)]
+        fn call(self) -> usize {
+            let Steps { simd, rgb, rgbx, count } = self;
+            const SPREAD: [u8; 16] = [0, 1, 2, 0x80, 3, 4, 5, 0x80, 6, 7, 8, 0x80, 9, 10, 11, 0x80];
+            const OPAQUE: [u8; 16] = [0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255];
+            let (spread, opaque): (__m128i, __m128i) = (cast(SPREAD), cast(OPAQUE));
+            for (step, out) in rgbx.chunks_exact_mut(16).take(count).enumerate() {
+                let Some(Ok(four)) = rgb.get(step * 12..step * 12 + 16).map(<[u8; 16]>::try_from) else { return step * 4 };
+                let wide = simd.sse2._mm_or_si128(simd.ssse3._mm_shuffle_epi8(cast(four), spread), opaque);
+                out.copy_from_slice(&cast::<__m128i, [u8; 16]>(wide));
+            }
+            count.min(rgbx.len() / 16) * 4
+        }
+    }
+    let Some(simd) = pulp::x86::V2::try_new() else { return 0 };
+    let count = if rgb.len() >= 16 { (rgb.len() - 16) / 12 + 1 } else { 0 };
+    simd.vectorize(Steps { simd, rgb, rgbx, count })
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn widen_rgb_shuffled(_rgb: &[u8], _rgbx: &mut [u8]) -> usize {
+    0
 }
 
 /// Encode RGB pixels as a baseline JPEG of `quality` (1–100), the bytes Pillow writes ([`jpeg`]).
@@ -498,5 +583,76 @@ mod tests {
         let (rgbx, _) = decode_rgbx(&png_of(png::ColorType::Rgb, true, w, h, &wide, None)).unwrap();
         let high: Vec<u8> = wide.chunks_exact(6).flat_map(|p| [p[0], p[2], p[4], 255]).collect();
         assert_eq!(rgbx, high, "16-bit rgb");
+    }
+}
+
+#[cfg(test)]
+mod widen_tests {
+    use super::*;
+
+    #[test]
+    fn one_sine_lanczos_is_the_two_sine_one_and_resizes_to_the_same_bytes() {
+        let sinc = |x: f64| if x == 0.0 { 1.0 } else { (std::f64::consts::PI * x).sin() / (std::f64::consts::PI * x) };
+        for i in -3100..=3100 {
+            let x = f64::from(i) / 1000.0;
+            let two_sines = if (-3.0..3.0).contains(&x) { sinc(x) * sinc(x / 3.0) } else { 0.0 };
+            assert!((lanczos3(x) - two_sines).abs() < 1e-14, "x = {x}: {} against {two_sines}", lanczos3(x));
+        }
+        let (w, h) = (97u32, 61u32);
+        let px: Vec<u8> = (0..w * h * 4).map(|i| (u64::from(i).wrapping_mul(2654435761) >> 13) as u8).collect();
+        for target in [Size::new(80, 50), Size::new(97, 40), Size::new(130, 61), Size::new(31, 77)] {
+            let ours = resize_rgbx(px.clone(), Size::new(w, h), target).unwrap();
+            let src = fr::images::Image::from_vec_u8(w, h, px.clone(), fr::PixelType::U8x4).unwrap();
+            let mut dst = fr::images::Image::new(target.width, target.height, fr::PixelType::U8x4);
+            // The same passes in the same order, through the crate's own Lanczos-3.
+            let vertical_first = PassOrder::Pillow13.vertical_first(w as usize, h as usize, target.width as usize, target.height as usize);
+            let mid = if vertical_first { (w, target.height) } else { (target.width, h) };
+            let mut mid = fr::images::Image::new(mid.0, mid.1, fr::PixelType::U8x4);
+            let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Lanczos3)).use_alpha(false);
+            let mut resizer = fr::Resizer::new();
+            resizer.resize(&src, &mut mid, &options).unwrap();
+            resizer.resize(&mid, &mut dst, &options).unwrap();
+            assert_eq!(ours, dst.into_vec(), "{target}");
+        }
+    }
+
+    fn plain(rgb: &[u8]) -> Vec<u8> {
+        rgb.chunks_exact(3).flat_map(|p| [p[0], p[1], p[2], 255]).collect()
+    }
+
+    #[test]
+    fn widening_gives_the_plain_loops_bytes_at_every_length() {
+        let rgb: Vec<u8> = (0..3 * 40).map(|i| (i * 73 % 251) as u8).collect();
+        for pixels in 0..=40 {
+            // A stale buffer, as the scratch buffers are: every byte must be written.
+            let mut out = vec![7u8; pixels * 4];
+            widen_rgb(&rgb[..pixels * 3], &mut out);
+            assert_eq!(out, plain(&rgb[..pixels * 3]), "{pixels} pixels");
+        }
+        assert!(widen_rgb_shuffled(&rgb, &mut [0; 40 * 4]) >= 36 || !cfg!(target_arch = "x86_64"), "the shuffle ran");
+    }
+
+    #[test]
+    fn rgb_pngs_decode_row_by_row_at_any_width_and_refuse_a_cut_one() {
+        for (w, h) in [(1, 1), (3, 2), (5, 7), (13, 4), (64, 3)] {
+            let data: Vec<u8> = (0..w * h * 3).map(|i| (i * 31 % 256) as u8).collect();
+            let bytes = tests_png(w, h, &data);
+            let (rgbx, size) = decode_rgbx(&bytes).unwrap();
+            assert_eq!((size, rgbx), (Size::new(w, h), plain(&data)), "{w}x{h}");
+        }
+        let data: Vec<u8> = (0..64 * 64 * 3).map(|i| (i * 7 % 253) as u8).collect();
+        let bytes = tests_png(64, 64, &data);
+        let err = decode_rgbx(&bytes[..bytes.len() / 2]).unwrap_err();
+        assert!(!err.0.is_empty(), "{err}");
+    }
+
+    fn tests_png(w: u32, h: u32, data: &[u8]) -> Vec<u8> {
+        let mut out = Vec::new();
+        let mut e = png::Encoder::new(&mut out, w, h);
+        e.set_color(png::ColorType::Rgb);
+        e.set_depth(png::BitDepth::Eight);
+        e.set_compression(png::Compression::NoCompression);
+        e.write_header().unwrap().write_image_data(data).unwrap();
+        out
     }
 }
