@@ -269,17 +269,20 @@ async fn identical_requests_in_flight_together_are_sent_once() {
 }
 
 #[tokio::test]
-async fn a_requests_images_are_let_go_once_its_body_is_built() {
-    // While the model answers (and between retries), the client holds the body it sends, not the
-    // request's images too: a screenshot read back for one call is freed before the answer comes.
+async fn a_call_holds_its_request_and_each_try_sends_a_fresh_body_of_the_same_bytes() {
+    // While the model answers (and between retries), the client holds the request — its images
+    // as bytes — and builds the body again for a retry; the body itself is sent once, with its
+    // length (reqwest would hold a reusable body's copy until the answer, for redirects).
     let png: Arc<[u8]> = Arc::from(vec![137u8; 64 * 1024]);
     let held = Arc::downgrade(&png);
+    let held_after = held.clone();
     let image = harness::model::ImageData::new("image/png", png, "0".repeat(64), harness::Size::new(8, 8));
     let held_when_served = Arc::new(std::sync::Mutex::new(Vec::new()));
     let (seen, answers) = (held_when_served.clone(), Arc::new(AtomicUsize::new(0)));
     let server = Server::start(move |r| {
-        seen.lock().unwrap().push((held.strong_count(), r.body.len()));
-        // One server error first: the retry sends the same body with the image long gone.
+        let framing = (r.headers.get("content-length").cloned(), r.headers.get("transfer-encoding").cloned());
+        seen.lock().unwrap().push((held.strong_count(), r.body.clone(), framing));
+        // One server error first: the retry builds and sends the body again.
         if answers.fetch_add(1, Ordering::SeqCst) == 0 {
             return Response::json(500, &json!({"error": {"message": "busy"}}));
         }
@@ -291,8 +294,22 @@ async fn a_requests_images_are_let_go_once_its_body_is_built() {
     };
     client().chat(&endpoint(&server, Provider::OpenAi), req, "a").await.unwrap();
     let seen = held_when_served.lock().unwrap().clone();
-    assert_eq!(seen.len(), 2, "one error, one retry: {seen:?}");
-    assert_eq!(seen[0].0, 0, "the image was still held while the model answered");
-    assert_eq!(seen[1], (0, seen[0].1), "the retry sent the whole body again");
-    assert!(seen[0].1 > 64 * 1024 * 4 / 3, "the body carries the image's base64: {} bytes", seen[0].1);
+    assert_eq!(seen.len(), 2, "one error, one retry");
+    assert_eq!((seen[0].0, seen[1].0), (1, 1), "the request's image is held until the answer");
+    assert!(seen[1].1 == seen[0].1, "the retry sent the same bytes");
+    assert!(seen[0].1.len() > 64 * 1024 * 4 / 3, "the body carries the image's base64: {} bytes", seen[0].1.len());
+    for (_, body, framing) in &seen {
+        assert_eq!(framing, &(Some(body.len().to_string()), None), "sent with its length, not chunked");
+    }
+    assert_eq!(held_after.strong_count(), 0, "and the image is let go with the call");
+}
+
+#[tokio::test]
+async fn a_redirected_endpoint_is_named_not_followed() {
+    let server =
+        Server::start(|_| Response { headers: vec![("location".into(), "https://api.example/v1/chat/completions".into())], ..Response::json(308, &json!({})) });
+    let err = client().chat(&endpoint(&server, Provider::OpenAi), request(), "a").await.unwrap_err();
+    assert_eq!(err.class, ErrorClass::Fatal, "{}", err.message);
+    assert!(err.message.contains("HTTP 308") && err.message.contains("redirects to https://api.example/v1/chat/completions"), "{}", err.message);
+    assert_eq!(server.hits(), 1, "not retried");
 }

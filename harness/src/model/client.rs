@@ -93,9 +93,10 @@ impl ModelClient {
     /// Send `req` to `endpoint`. `attempt_key` identifies the attempt (cell, step, attempt, or a
     /// benchmark row) so that a cached answer is reused only for the same attempt.
     ///
-    /// `req` is taken, not borrowed, so that its images (megabytes of history screenshots read
-    /// back for this call) are let go once the body is built instead of for the seconds the model
-    /// takes to answer; the body is what retries send.
+    /// `req` is taken, not borrowed: it is what the call holds while the model answers (each
+    /// retry builds its body from it again), and its images — history screenshots read back for
+    /// this call — are let go with it. The body, their base64 (a third more, and a copy of the
+    /// screenshots every component holds anyway), lives only while it is sent.
     pub async fn chat(&self, endpoint: &Endpoint, req: ChatRequest, attempt_key: &str) -> Result<ChatResponse, ComponentError> {
         let cache_key = self.options.cache.as_ref().map(|_| ResponseCache::key(&wire::cache_view(endpoint, &req), attempt_key));
         let Some(key) = cache_key else { return self.chat_uncached(endpoint, req, None).await };
@@ -121,19 +122,23 @@ impl ModelClient {
                 return Ok(hit);
             }
         }
-        // The body is built once a slot is free: a call waiting on the limit holds its request,
-        // not a base64 copy of its images besides.
+        // The body is built once a slot is free (a call waiting on the limit holds its request,
+        // not a base64 copy of its images besides), sent, and let go; a retry builds it again.
         let url = wire::url(endpoint);
         let permit = self.limit(endpoint).acquire_owned().await.map_err(|_| ComponentError::fatal("the request limiter was closed"))?;
-        // Bytes: every retry sends the same body without copying it (megabytes with screenshots).
-        let body = cpu_stages::measure(Stage::RequestJson, || wire::request_bytes(endpoint, &req)).map_err(|e| ComponentError::fatal(e.0))?;
-        let body = bytes::Bytes::from(body);
-        drop(req);
+        let body_of = |req: &ChatRequest| {
+            cpu_stages::measure(Stage::RequestJson, || wire::request_bytes(endpoint, req)).map(bytes::Bytes::from).map_err(|e| ComponentError::fatal(e.0))
+        };
+        let mut first_body = Some(body_of(&req)?);
         let started = Instant::now();
         let mut faults: Vec<CallFault> = Vec::new();
         let mut not_json = 0;
         for try_no in 0..=endpoint.max_retries {
-            let after = match self.try_once(endpoint, &url, &body).await {
+            let body = match first_body.take() {
+                Some(body) => body,
+                None => body_of(&req)?,
+            };
+            let after = match self.try_once(endpoint, &url, body).await {
                 Ok(parsed) => {
                     drop(permit);
                     let latency_ms = started.elapsed().as_secs_f64() * 1000.0;
@@ -184,8 +189,20 @@ impl ModelClient {
         Err(ComponentError::new(class, format!("{last} (gave up after {} tries)", endpoint.max_retries + 1)).with_faults(faults))
     }
 
-    async fn try_once(&self, endpoint: &Endpoint, url: &str, body: &bytes::Bytes) -> Result<wire::Parsed, TryError> {
-        let mut rb = self.http.post(url).timeout(endpoint.timeout).header(reqwest::header::CONTENT_TYPE, "application/json").body(body.clone());
+    /// One try. `body` goes as a one-shot body: `reqwest` keeps a copy of a reusable (`Bytes`)
+    /// body until the answer, in case of a 307/308 redirect, and these are megabytes, for the
+    /// seconds a model takes, a thousand calls at once in a fleet. The length is given, so it
+    /// goes with a `Content-Length` as before, not chunked.
+    async fn try_once(&self, endpoint: &Endpoint, url: &str, body: bytes::Bytes) -> Result<wire::Parsed, TryError> {
+        let length = body.len();
+        let body = reqwest::Body::wrap(http_body_util::Full::new(body));
+        let mut rb = self
+            .http
+            .post(url)
+            .timeout(endpoint.timeout)
+            .header(reqwest::header::CONTENT_TYPE, "application/json")
+            .header(reqwest::header::CONTENT_LENGTH, length)
+            .body(body);
         match (endpoint.provider, &endpoint.api_key) {
             (Provider::OpenAi, Some(k)) => rb = rb.bearer_auth(k.expose()),
             (Provider::Anthropic, Some(k)) => rb = rb.header("x-api-key", k.expose()),
@@ -209,6 +226,7 @@ impl ModelClient {
         };
         let status = resp.status();
         let after = retry_after(resp.headers());
+        let location = resp.headers().get(reqwest::header::LOCATION).and_then(|v| v.to_str().ok()).map(str::to_owned);
         let content_type = resp.headers().get(reqwest::header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("").to_ascii_lowercase();
         let text = match resp.text().await {
             Ok(t) => t,
@@ -230,9 +248,12 @@ impl ModelClient {
         }
         if !status.is_success() {
             let hint = match status.as_u16() {
-                401 | 403 => " (check the API key variable and the base URL)",
-                404 => " (check the base URL and the model name)",
-                _ => "",
+                401 | 403 => " (check the API key variable and the base URL)".to_owned(),
+                404 => " (check the base URL and the model name)".to_owned(),
+                // Not followed: the body is sent once (see above), and an API that moved is
+                // better named in the configuration than redirected to on every call.
+                307 | 308 => format!(" (the endpoint redirects to {}: give that as the base URL)", location.as_deref().unwrap_or("an unnamed location")),
+                _ => String::new(),
             };
             return Err(TryError::Fatal(format!("{url}: HTTP {}{}{hint}", status.as_u16(), api_message())));
         }
