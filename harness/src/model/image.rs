@@ -238,9 +238,9 @@ pub mod scratch {
 /// palettes and grey expanded, transparency pasted on white; other formats through `image`.
 /// Four-byte pixels are what the SIMD resizer and JPEG encoder are fastest on.
 ///
-/// An opaque RGB PNG (what screenshots are) is decoded as RGB and widened here: the `png` crate's
-/// own `ALPHA` transform widens row by row at a third of the speed (at 1920x1080 it cost 7 of the
-/// 10 ms a decode took).
+/// An opaque 8-bit RGB PNG (what screenshots are) is decoded a row at a time and each row widened
+/// here by a byte shuffle (`widen_rgb`): the `png` crate's own `ALPHA` transform widens at a
+/// third of the speed (at 1920x1080 it cost 7 of the 10 ms a decode took).
 pub fn decode_rgbx(bytes: &[u8]) -> Result<(Vec<u8>, Size), ImageError> {
     if bytes.starts_with(b"\x89PNG") {
         let mut d = png::Decoder::new(std::io::Cursor::new(bytes));
