@@ -584,11 +584,6 @@ mod tests {
         let high: Vec<u8> = wide.chunks_exact(6).flat_map(|p| [p[0], p[2], p[4], 255]).collect();
         assert_eq!(rgbx, high, "16-bit rgb");
     }
-}
-
-#[cfg(test)]
-mod widen_tests {
-    use super::*;
 
     #[test]
     fn one_sine_lanczos_is_the_two_sine_one_and_resizes_to_the_same_bytes() {
@@ -636,23 +631,13 @@ mod widen_tests {
     fn rgb_pngs_decode_row_by_row_at_any_width_and_refuse_a_cut_one() {
         for (w, h) in [(1, 1), (3, 2), (5, 7), (13, 4), (64, 3)] {
             let data: Vec<u8> = (0..w * h * 3).map(|i| (i * 31 % 256) as u8).collect();
-            let bytes = tests_png(w, h, &data);
+            let bytes = png_of(png::ColorType::Rgb, false, w, h, &data, None);
             let (rgbx, size) = decode_rgbx(&bytes).unwrap();
             assert_eq!((size, rgbx), (Size::new(w, h), plain(&data)), "{w}x{h}");
         }
         let data: Vec<u8> = (0..64 * 64 * 3).map(|i| (i * 7 % 253) as u8).collect();
-        let bytes = tests_png(64, 64, &data);
+        let bytes = png_of(png::ColorType::Rgb, false, 64, 64, &data, None);
         let err = decode_rgbx(&bytes[..bytes.len() / 2]).unwrap_err();
         assert!(!err.0.is_empty(), "{err}");
-    }
-
-    fn tests_png(w: u32, h: u32, data: &[u8]) -> Vec<u8> {
-        let mut out = Vec::new();
-        let mut e = png::Encoder::new(&mut out, w, h);
-        e.set_color(png::ColorType::Rgb);
-        e.set_depth(png::BitDepth::Eight);
-        e.set_compression(png::Compression::NoCompression);
-        e.write_header().unwrap().write_image_data(data).unwrap();
-        out
     }
 }

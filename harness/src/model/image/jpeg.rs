@@ -91,10 +91,10 @@ fn encode_on(arch: pulp::Arch, px: &[u8], size: Size, bytes_per_pixel: usize, qu
     let mut out = Vec::with_capacity(w * h / 3 + 1024);
     write_headers(&mut out, size, &luma, &chroma);
     let mut coder = EntropyCoder::new(out);
-    let shuffles = if matches!(arch, pulp::Arch::Scalar) { None } else { Shuffles::new() };
+    let to_ycc = if matches!(arch, pulp::Arch::Scalar) { None } else { RgbxToYcc::new() };
     match bytes_per_pixel {
-        3 => arch.dispatch(Scan::<3> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder, shuffles }),
-        4 => arch.dispatch(Scan::<4> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder, shuffles }),
+        3 => arch.dispatch(Scan::<3> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder, to_ycc }),
+        4 => arch.dispatch(Scan::<4> { px, w, h, luma: &luma, chroma: &chroma, coder: &mut coder, to_ycc }),
         other => return Err(ImageError(format!("{other} bytes a pixel: only RGB (3) and RGBX (4) are encoded"))),
     }
     let mut out = coder.finish();
@@ -111,7 +111,7 @@ struct Scan<'a, const BPP: usize> {
     luma: &'a QuantTable,
     chroma: &'a QuantTable,
     coder: &'a mut EntropyCoder,
-    shuffles: Option<Shuffles>,
+    to_ycc: Option<RgbxToYcc>,
 }
 
 impl<const BPP: usize> pulp::WithSimd for Scan<'_, BPP> {
@@ -119,7 +119,7 @@ impl<const BPP: usize> pulp::WithSimd for Scan<'_, BPP> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        encode_scan::<BPP>(self.px, self.w, self.h, self.luma, self.chroma, self.coder, self.shuffles)
+        encode_scan::<BPP>(self.px, self.w, self.h, self.luma, self.chroma, self.coder, self.to_ycc)
     }
 }
 
@@ -324,7 +324,7 @@ const LANES: usize = 8;
 /// over 2x2, its rows of blocks transformed eight blocks at a time, then its MCUs (four Y blocks,
 /// one Cb, one Cr) coded in order.
 #[inline(always)]
-fn encode_scan<const BPP: usize>(px: &[u8], w: usize, h: usize, luma: &QuantTable, chroma: &QuantTable, coder: &mut EntropyCoder, shuffles: Option<Shuffles>) {
+fn encode_scan<const BPP: usize>(px: &[u8], w: usize, h: usize, luma: &QuantTable, chroma: &QuantTable, coder: &mut EntropyCoder, to_ycc: Option<RgbxToYcc>) {
     let mcus_x = w.div_ceil(16);
     let mcus_y = h.div_ceil(16);
     let (luma_blocks_x, luma_blocks_y) = (w.div_ceil(8), h.div_ceil(8));
@@ -357,7 +357,7 @@ fn encode_scan<const BPP: usize>(px: &[u8], w: usize, h: usize, luma: &QuantTabl
             if y0 + r0 < h {
                 for (r, half) in [(r0, 0), (r1, 1)] {
                     let at = (y0 + r).min(h - 1) * w * BPP;
-                    convert_row::<BPP>(&px[at..at + w * BPP], &mut y_strip[r * y_stride..(r + 1) * y_stride], &mut cb_rows[half], &mut cr_rows[half], shuffles);
+                    convert_row::<BPP>(&px[at..at + w * BPP], &mut y_strip[r * y_stride..(r + 1) * y_stride], &mut cb_rows[half], &mut cr_rows[half], to_ycc);
                 }
                 let at = pair * c_stride..(pair + 1) * c_stride;
                 downsample(&cb_rows[0], &cb_rows[1], &mut cb_strip[at.clone()]);
@@ -405,10 +405,10 @@ fn encode_scan<const BPP: usize>(px: &[u8], w: usize, h: usize, luma: &QuantTabl
 /// (16-bit fixed point; Cb and Cr rounded by one half less a hair so 255 cannot overflow), the
 /// last pixel repeated to the ends of the buffers.
 #[inline(always)]
-fn convert_row<const BPP: usize>(src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8], shuffles: Option<Shuffles>) {
+fn convert_row<const BPP: usize>(src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8], to_ycc: Option<RgbxToYcc>) {
     let w = src.len() / BPP;
-    let done = match shuffles {
-        Some(shuffles) if BPP == 4 => shuffles.convert_rgbx(src, y, cb, cr),
+    let done = match to_ycc {
+        Some(to_ycc) if BPP == 4 => to_ycc.convert_rgbx(src, y, cb, cr),
         _ => 0,
     };
     let rest = src[done * BPP..].chunks_exact(BPP).zip(y[done..].iter_mut()).zip(cb[done..].iter_mut()).zip(cr[done..].iter_mut());
@@ -436,16 +436,16 @@ fn convert_row<const BPP: usize>(src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &m
 /// 16384 doubled, so every sum is the one the plain loop computes. The encoder runs 3–5 % faster
 /// for it (1876x1036 at quality 95: 4.41 against 4.56 ms).
 #[derive(Clone, Copy)]
-struct Shuffles {
+struct RgbxToYcc {
     #[cfg(target_arch = "x86_64")]
     simd: pulp::x86::V3,
 }
 
-impl Shuffles {
+impl RgbxToYcc {
     /// `None` without AVX2.
-    fn new() -> Option<Shuffles> {
+    fn new() -> Option<RgbxToYcc> {
         #[cfg(target_arch = "x86_64")]
-        return pulp::x86::V3::try_new().map(|simd| Shuffles { simd });
+        return pulp::x86::V3::try_new().map(|simd| RgbxToYcc { simd });
         #[cfg(not(target_arch = "x86_64"))]
         return None;
     }
@@ -775,7 +775,7 @@ mod tests {
 
     #[test]
     fn the_shuffled_colour_conversion_is_the_plain_one_for_every_colour_pair() {
-        let Some(shuffles) = Shuffles::new() else {
+        let Some(to_ycc) = RgbxToYcc::new() else {
             eprintln!("no AVX2 here: only the plain conversion runs");
             return;
         };
@@ -796,7 +796,7 @@ mod tests {
                 let [y, cb, cr] = &mut plain;
                 convert_row::<4>(&row, y, cb, cr, None);
                 let [y, cb, cr] = &mut wide;
-                convert_row::<4>(&row, y, cb, cr, Some(shuffles));
+                convert_row::<4>(&row, y, cb, cr, Some(to_ycc));
                 assert_eq!(wide, plain, "first {first}, fixed {fixed}");
             }
         }
