@@ -21,6 +21,7 @@ fn the_fleet_benchmark_runs_end_to_end_at_a_small_scale() {
         assert_eq!(r["errored"], 0, "{r}");
         assert!(r["steps"].as_u64().unwrap() > 0, "{r}");
         assert!(r["steps_per_s"].as_f64().unwrap() > 0.0 && r["ideal_steps_per_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["littles_law_steps_per_s"].as_f64().unwrap() > 0.0 && r["littles_law_share_of_ideal"].as_f64().is_some(), "{r}");
         assert!(r["cpu_ms_per_step"].as_f64().unwrap() > 0.0 && r["rss_peak_mb"].as_f64().unwrap() > 1.0, "{r}");
         // Every screenshot is stored: a full-size PNG per step at least.
         assert!(r["bytes_per_step"].as_f64().unwrap() > 100_000.0, "{r}");

@@ -23,7 +23,8 @@ pub struct StepProbe {
     start: Instant,
     steps: Mutex<Vec<f64>>,
     last_by_cell: Mutex<HashMap<String, f64>>,
-    step_times: Mutex<Vec<f64>>,
+    /// Each step's decision time and the time since its cell's previous decision.
+    step_times: Mutex<Vec<(f64, f64)>>,
     errored: AtomicU64,
 }
 
@@ -60,9 +61,26 @@ impl StepProbe {
 
     /// Times between one cell's consecutive decisions, sorted.
     pub fn step_times(&self) -> Vec<f64> {
-        let mut v = Self::lock(&self.step_times).clone();
+        let mut v: Vec<f64> = Self::lock(&self.step_times).iter().map(|&(_, took)| took).collect();
         v.sort_by(f64::total_cmp);
         v
+    }
+
+    /// Mean time between one cell's consecutive decisions, over the steps decided within
+    /// `[from, to)`; `None` when there are none.
+    pub fn mean_step_time_between(&self, from: f64, to: f64) -> Option<f64> {
+        let times = Self::lock(&self.step_times);
+        let (sum, n) = times.iter().filter(|(at, _)| *at >= from && *at < to).fold((0.0, 0usize), |(sum, n), (_, took)| (sum + took, n + 1));
+        (n > 0).then(|| sum / n as f64)
+    }
+
+    /// [`RunObserver::step_done`] at `t` seconds.
+    fn record_step(&self, cell: &CellKey, t: f64) {
+        Self::lock(&self.steps).push(t);
+        let previous = Self::lock(&self.last_by_cell).insert(cell.to_string(), t);
+        if let Some(p) = previous {
+            Self::lock(&self.step_times).push((t, t - p));
+        }
     }
 
     /// Episodes that errored.
@@ -79,12 +97,7 @@ impl Default for StepProbe {
 
 impl RunObserver for StepProbe {
     fn step_done(&self, cell: &CellKey) {
-        let t = self.elapsed();
-        Self::lock(&self.steps).push(t);
-        let previous = Self::lock(&self.last_by_cell).insert(cell.to_string(), t);
-        if let Some(p) = previous {
-            Self::lock(&self.step_times).push(t - p);
-        }
+        self.record_step(cell, self.elapsed());
     }
 
     fn cell_done(&self, _cell: &CellKey, outcome: &CellOutcome) {
@@ -155,10 +168,18 @@ pub struct FleetRow {
     pub step_latency_s: f64,
     /// Little's law: concurrency over step latency.
     pub ideal_steps_per_s: f64,
-    /// Steps per second over the steady window.
+    /// Steps per second over the steady window, counted.
     pub steps_per_s: f64,
     /// `steps_per_s / ideal_steps_per_s`.
     pub share_of_ideal: f64,
+    /// Steps per second by Little's law from the steps' own durations: episodes at once over the
+    /// mean time between an episode's consecutive decisions within the steady window. Episodes
+    /// that start together step in waves, and a count moves with how many waves the window holds
+    /// (a 40 s window over 15 s steps holds two or three); this does not.
+    pub littles_law_steps_per_s: f64,
+    /// `littles_law_steps_per_s / ideal_steps_per_s`: the injected step latency over the mean
+    /// step's duration.
+    pub littles_law_share_of_ideal: f64,
     /// Coordinator CPU per step over the steady window, milliseconds.
     pub cpu_ms_per_step: f64,
     /// The part of `cpu_ms_per_step` each stage took (`cpu_stages`), then `other`: what no stage
@@ -219,6 +240,7 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
     let span = (to - from).max(1e-9);
     let steps_per_s = steps_in_window as f64 / span;
     let ideal = concurrent as f64 / step_latency_s.max(1e-9);
+    let littles_law = probe.mean_step_time_between(from, to).map_or(f64::NAN, |mean| concurrent as f64 / mean.max(1e-9));
     let at_or_before = |t: f64| samples.iter().rev().find(|s| s.at <= t).or(samples.first()).copied();
     let (start, end) = (at_or_before(from), at_or_before(to));
     let (cpu, rss_start, rss_end, sample_span) = match (start, end) {
@@ -250,6 +272,8 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
         ideal_steps_per_s: ideal,
         steps_per_s,
         share_of_ideal: steps_per_s / ideal,
+        littles_law_steps_per_s: littles_law,
+        littles_law_share_of_ideal: littles_law / ideal,
         cpu_ms_per_step: per_step(cpu),
         cpu_ms_per_step_by_stage: by_stage,
         cpu_cores: cpu / sample_span,
@@ -307,5 +331,31 @@ mod tests {
         let at: Vec<(f64, f64, usize)> = row.timeline.iter().map(|p| (p.at_s, p.rss_mb, p.sockets)).collect();
         assert_eq!(at.len(), 10);
         assert_eq!((at[0], at[9]), ((0.0, 10.0, 3), (10.0, 12.0, 5)));
+    }
+
+    #[test]
+    fn littles_law_does_not_move_with_where_the_window_falls_among_waves() {
+        // Eight episodes started together, each stepping every 15 s: their decisions come in
+        // waves at 15, 30, 45 ... s. A 40 s window holds two or three waves depending on where it
+        // starts; the mean step duration is 15 s wherever it is.
+        let probe = StepProbe::new();
+        for wave in 1..=8 {
+            for episode in 0..8 {
+                let cell = CellKey { task: format!("t{episode}"), seed: 0, agent: "a".into(), critic: "c".into() };
+                probe.record_step(&cell, 15.0 * wave as f64 + 0.01 * episode as f64);
+            }
+        }
+        let sample = |at| ProcessSample { at, cpu_seconds: 0.0, rss_bytes: 0, sockets: 0, stage_cpu_seconds: [0.0; Stage::ALL.len()] };
+        let ideal = 8.0 / 15.0;
+        let mut counted = Vec::new();
+        for from in [20.0, 29.0] {
+            let row = summarise(8, 15.0, &probe, &[sample(0.0), sample(from + 40.0)], (from, from + 40.0), 0);
+            assert!((row.littles_law_steps_per_s - ideal).abs() < 1e-9, "{} from {from}", row.littles_law_steps_per_s);
+            assert!((row.littles_law_share_of_ideal - 1.0).abs() < 1e-9);
+            counted.push(row.share_of_ideal);
+        }
+        // The count holds two waves from 20 s (30, 45) and three from 29 s (30, 45, 60).
+        assert_eq!(counted, [16.0 / 40.0 / ideal, 24.0 / 40.0 / ideal]);
+        assert_eq!(probe.mean_step_time_between(0.0, 15.5), None, "the first wave has no previous decision");
     }
 }

@@ -231,15 +231,16 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
         "(latencies x{scale}: agent {} s, critic {} s, action {} s, settle {} s, screenshot {} s, 1 in {SLOW_EVERY} x{SLOW_FACTOR})\n",
         args.agent_latency, args.critic_latency, args.action_latency, args.settle, args.screenshot_latency
     );
-    println!("| episodes at once | ideal steps/s | steps/s | of ideal | coordinator CPU per step | cores | RSS start → end (peak) | sockets | bytes per step | step p50 / p99 | errored |");
-    println!("|---:|---:|---:|---:|---:|---:|---|---:|---:|---|---:|");
+    println!("| episodes at once | ideal steps/s | steps/s | of ideal | by Little's law | coordinator CPU per step | cores | RSS start → end (peak) | sockets | bytes per step | step p50 / p99 | errored |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|---:|");
     for r in &report.rows {
         println!(
-            "| {} | {:.2} | {:.2} | {:.1} % | {:.1} ms | {:.2} | {:.0} → {:.0} ({:.0}) MB | {} | {:.0} | {:.2} / {:.2} s | {} |",
+            "| {} | {:.2} | {:.2} | {:.1} % | {:.1} % | {:.1} ms | {:.2} | {:.0} → {:.0} ({:.0}) MB | {} | {:.0} | {:.2} / {:.2} s | {} |",
             r.concurrent,
             r.ideal_steps_per_s,
             r.steps_per_s,
             100.0 * r.share_of_ideal,
+            100.0 * r.littles_law_share_of_ideal,
             r.cpu_ms_per_step,
             r.cpu_cores,
             r.rss_start_mb,
@@ -252,6 +253,9 @@ pub(crate) fn fleet(args: FleetArgs) -> Result<ExitCode> {
             r.errored
         );
     }
+    println!(
+        "\n`of ideal` counts the steps in the steady window; `by Little's law` is episodes at once over the mean step's duration there, which does not move with how many waves of episodes that started together the window holds"
+    );
     println!("\nRSS (and open sockets) over each run\n");
     for r in &report.rows {
         let points: Vec<String> = r.timeline.iter().map(|p| format!("{:.0} s {:.2} GB ({})", p.at_s, p.rss_mb / 1000.0, p.sockets)).collect();
