@@ -19,6 +19,7 @@ use clap::Parser;
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> ExitCode {
+    critics::local::device::settle_cpu_threads();
     let cli = cli::Cli::parse();
     init_tracing(cli.verbose, cli.quiet);
     match commands::dispatch(cli) {

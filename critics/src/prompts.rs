@@ -23,6 +23,11 @@ pub const SYSTEM: &str = "You are a helpful assistant.";
 /// The closing line of the user text.
 pub const CLOSING: &str = "Now please generate critiques and evaluate correctness.";
 
+/// Where a local critic splits the prompt for prefilling, so that prompts alike up to there share
+/// one prefill: before the task (everything earlier is the same for every judgement on one
+/// screenshot and platform) and before the current action (the same for every attempt at one step).
+pub const REUSE_MARKERS: &[&str] = &["Task Instruction:\n", "Current Action:\n"];
+
 include!("prompts_text.rs");
 
 /// How coordinates are expressed.

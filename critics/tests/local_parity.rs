@@ -140,7 +140,14 @@ fn sequence_logprobs_agree_with_one_prefill() {
     let ids = r.ids(0, "input_ids");
     let (prompt_ids, cont) = ids.split_at(ids.len() - 6);
     let pv = r.t(0, "pixel_values");
-    let prompt = critics::local::Prompt { ids: prompt_ids.to_vec(), pixel_values: Some(pv.clone()), grids: vec![r.grid(0)], rendered: String::new() };
+    let prompt = critics::local::Prompt {
+        ids: prompt_ids.to_vec(),
+        pixel_values: Some(pv.clone()),
+        grids: vec![r.grid(0)],
+        rendered: String::new(),
+        reuse_points: Vec::new(),
+        images_digest: String::new(),
+    };
     let lps = m.sequence_logprobs(&prompt, cont).unwrap();
     // From the reference logits of the whole sequence.
     let logits: Vec<Vec<f32>> = r.t(0, "logits").to_vec2().unwrap();

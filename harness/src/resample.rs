@@ -100,6 +100,7 @@ pub const ROUNDING: i32 = 1 << (PRECISION_BITS - 1);
 
 /// An accumulated sum (started from [`ROUNDING`]) back to an 8-bit sample, clipped as Pillow's
 /// `clip8` table clips.
+#[inline]
 pub fn clip8(sum: i64) -> u8 {
     (sum >> PRECISION_BITS).clamp(0, 255) as u8
 }

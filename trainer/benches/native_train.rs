@@ -152,6 +152,8 @@ fn inference_rows(dir: &Path, i: &Inputs, inputs_path: &Path, new: usize) {
 }
 
 fn main() {
+    // As the binary does: otherwise every candle matrix product reads /proc/cpuinfo.
+    critics::local::device::settle_cpu_threads();
     let tiny = repo().join("critics/tests/data/qwen25vl_tiny");
     let tmp = tempfile::tempdir().unwrap();
     let m = LocalModel::load(&tiny, DType::F32, &Device::Cpu).unwrap();
@@ -183,7 +185,14 @@ fn main() {
 
     println!("\nbatched generation (tiny model, one 1024-token prompt, 32 new tokens per row, greedy)");
     let i = inputs(&m, 1024);
-    let prompt = critics::local::Prompt { ids: i.ids.clone(), pixel_values: Some(i.pv.clone()), grids: vec![i.grid], rendered: String::new() };
+    let prompt = critics::local::Prompt {
+        ids: i.ids.clone(),
+        pixel_values: Some(i.pv.clone()),
+        grids: vec![i.grid],
+        rendered: String::new(),
+        reuse_points: Vec::new(),
+        images_digest: String::new(),
+    };
     let s = Sampling { temperature: 0.0, top_p: 1.0, max_new_tokens: 32, seed: 0 };
     let mut base = None;
     for rows in [1usize, 4, 16] {

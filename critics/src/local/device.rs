@@ -10,6 +10,35 @@ use serde::{Deserialize, Serialize};
 
 use super::LocalError;
 
+/// Fix the CPU thread count candle uses, once, before any other thread starts.
+///
+/// Why: candle 0.11 asks for its thread count on every matrix product
+/// (`candle_core::utils::get_num_threads`), and unless `RAYON_NUM_THREADS` is set that means
+/// `num_cpus::get_physical`, which reads and parses `/proc/cpuinfo` each time — a kernel
+/// formatting pass per product, whose cost grows with the machine's core count. Decoding one
+/// sequence runs thousands of small products a second; on the 2-core machine this was a fifth
+/// of a `local:` critic's judging time at `run --jobs 1`. This reads candle's own choice once and
+/// records it in `RAYON_NUM_THREADS`, which candle then reads instead, so candle runs on the same
+/// number of threads as before. rayon's global pool (synthesis, the flywheel, the attention
+/// kernel's tiles), which reads the same variable, is built here first at its own default size
+/// (one thread a logical CPU), so it does not shrink to candle's physical-core count on SMT machines.
+///
+/// Does nothing when `RAYON_NUM_THREADS` is already set (the user's choice stands for both). Must
+/// run before any other thread exists, because it sets an environment variable: the binary calls
+/// it first thing in `main`.
+pub fn settle_cpu_threads() {
+    const VAR: &str = "RAYON_NUM_THREADS";
+    if std::env::var_os(VAR).is_some() {
+        return;
+    }
+    let candle_threads = candle_core::utils::get_num_threads();
+    let logical = std::thread::available_parallelism().map_or(candle_threads, |n| n.get());
+    // Built before the variable is set, at rayon's own default; a pool someone else already built
+    // stands (the error says only that).
+    let _ = rayon::ThreadPoolBuilder::new().num_threads(logical).build_global();
+    std::env::set_var(VAR, candle_threads.to_string());
+}
+
 /// The device a model runs on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

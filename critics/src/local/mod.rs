@@ -6,7 +6,7 @@
 //! `pixel_values`, `model.rs` is the network (single-sequence and batched decoding, teacher-forced
 //! logits for training), `attention.rs` its fused causal attention (forward and backward),
 //! `lora.rs` PEFT-format adapters and merges. Concurrent judges share one decoding thread that
-//! batches every sequence in flight. Verified against transformers on a tiny random model
+//! batches every sequence in flight and keeps recent prompts' prefix states ([`PrefixStore`]). Verified against transformers on a tiny random model
 //! (`critics/tests/local_parity.rs`, fixture made by `scripts/qwen25vl_fixture.py`).
 
 mod attention;
@@ -125,6 +125,13 @@ pub struct Prompt {
     pub grids: Vec<[usize; 3]>,
     /// The rendered chat text (one `<|image_pad|>` per image).
     pub rendered: String,
+    /// Token positions (ascending, after every image, before the end) where the prompt is split
+    /// for prefilling; the key/value state at each is kept and reused by a later prompt that
+    /// starts with the same tokens and images ([`PrefixStore`]). Empty: one prefill.
+    pub reuse_points: Vec<usize>,
+    /// SHA-256 of the images' encoded bytes, in order (empty without images): with the tokens,
+    /// what a reused prefix must match.
+    pub images_digest: String,
 }
 
 /// Model + tokenizer + preprocessing settings.
@@ -312,8 +319,26 @@ impl LocalModel {
     /// after the generation prompt. Each image's placeholder expands to its own token count; the
     /// patches are concatenated in order, as the processor does for a list of images.
     pub fn prompt_images(&self, system: &str, user_text: &str, images: &[&[u8]], assistant_prefix: &str) -> Result<Prompt, LocalError> {
+        self.prompt_split(system, user_text, images, assistant_prefix, &[])
+    }
+
+    /// [`LocalModel::prompt_images`], split for prefilling just before the first occurrence of
+    /// each of `markers` after the last image (in order; a marker not found is skipped), so that
+    /// prompts alike up to a marker share its prefill ([`Prompt::reuse_points`]).
+    pub fn prompt_split(&self, system: &str, user_text: &str, images: &[&[u8]], assistant_prefix: &str, markers: &[&str]) -> Result<Prompt, LocalError> {
         let rendered = render_chat_images(system, user_text, images.len()) + assistant_prefix;
-        let ids = self.encode(&rendered)?;
+        let encoding = self.tokenizer.encode(rendered.as_str(), false).map_err(|e| LocalError::Tokenizer(e.to_string()))?;
+        let ids = encoding.get_ids().to_vec();
+        // Byte offsets where a prefill segment ends: past the last image's placeholder, each
+        // marker's first occurrence after the previous one.
+        let mut split_bytes = Vec::new();
+        let mut from = rendered.rfind("<|image_pad|>").map_or(0, |at| at + "<|image_pad|>".len());
+        for marker in markers {
+            if let Some(at) = rendered[from..].find(marker) {
+                split_bytes.push(from + at);
+                from += at + marker.len();
+            }
+        }
         let mut pixels = Vec::with_capacity(images.len());
         let (mut grids, mut tokens) = (Vec::with_capacity(images.len()), Vec::with_capacity(images.len()));
         for bytes in images {
@@ -327,8 +352,34 @@ impl LocalModel {
             1 => pixels.pop(),
             _ => Some(Tensor::cat(&pixels, 0)?),
         };
+        // A segment ends after the last token that ends at or before its byte offset, counted in
+        // the expanded ids (each placeholder widened to its image's tokens).
+        let pad = self.model.config.image_token_id;
+        let mut reuse_points = Vec::with_capacity(split_bytes.len());
+        let (mut expanded, mut next_image, mut last_image_end) = (0usize, 0usize, 0usize);
+        let mut splits = split_bytes.iter().peekable();
+        for (&id, &(_, end)) in ids.iter().zip(encoding.get_offsets()) {
+            while let Some(&&at) = splits.peek() {
+                if end <= at {
+                    break;
+                }
+                if expanded > last_image_end && reuse_points.last() != Some(&expanded) {
+                    reuse_points.push(expanded);
+                }
+                splits.next();
+            }
+            if id == pad {
+                expanded += tokens.get(next_image).copied().unwrap_or(1);
+                next_image += 1;
+                last_image_end = expanded;
+            } else {
+                expanded += 1;
+            }
+        }
+        reuse_points.retain(|&p| p > last_image_end && p < expanded);
+        let images_digest = if images.is_empty() { String::new() } else { harness::observation::hex_sha256(&images.concat()) };
         let ids = self.expand_image_pads(ids, &tokens)?;
-        Ok(Prompt { ids, pixel_values, grids, rendered })
+        Ok(Prompt { ids, pixel_values, grids, rendered, reuse_points, images_digest })
     }
 
     /// `prompt` with `more` appended to its rendered text (an assistant prefix after the
@@ -339,7 +390,15 @@ impl LocalModel {
         let merge = self.model.config.vision.spatial_merge_size;
         let tokens: Vec<usize> = prompt.grids.iter().map(|&grid| preprocess::image_tokens(grid, merge)).collect();
         let ids = self.expand_image_pads(self.encode(&rendered)?, &tokens)?;
-        Ok(Prompt { ids, pixel_values: prompt.pixel_values.clone(), grids: prompt.grids.clone(), rendered })
+        // Prefilled afresh in one piece: its prefix's state comes from the prompt's own cache.
+        Ok(Prompt {
+            ids,
+            pixel_values: prompt.pixel_values.clone(),
+            grids: prompt.grids.clone(),
+            rendered,
+            reuse_points: Vec::new(),
+            images_digest: prompt.images_digest.clone(),
+        })
     }
 
     /// Each `<|image_pad|>` of `ids` widened to its image's token count, in order.
@@ -591,6 +650,133 @@ fn p_yes_of(logits: &[f32], yes: u32, no: u32) -> f64 {
     1.0 / (1.0 + (ln - ly).exp())
 }
 
+/// Key/value states of prompt prefixes, kept so that a prompt which starts as an earlier one did
+/// (the same tokens and images up to one of its [`Prompt::reuse_points`]) prefills only the rest.
+/// A critic's prompts share the header and action space with every prompt on the same
+/// screenshot, and the task and history with every attempt at the same step (the agent's
+/// regenerations after a No). One entry a prompt, its state at its last point; an earlier point
+/// is read from it truncated. Past the entry limit the least recently used goes first.
+///
+/// A count, not bytes: a state's size follows the model and the prompt (the tiny fixture's
+/// ~2 MB, the 7B shape's ~340 MB at 6 000 tokens in bf16), and what the store must hold is the
+/// steps in flight, each until its retries are judged.
+#[derive(Debug)]
+pub struct PrefixStore {
+    max_entries: usize,
+    clock: u64,
+    entries: Vec<PrefixEntry>,
+    hits: u64,
+    misses: u64,
+}
+
+#[derive(Debug)]
+struct PrefixEntry {
+    images_digest: String,
+    points: Vec<usize>,
+    ids: Vec<u32>,
+    cache: Cache,
+    used_at: u64,
+}
+
+impl PrefixEntry {
+    /// Whether this entry holds `prompt`'s state at its reuse point `point`.
+    fn covers(&self, prompt: &Prompt, point: usize) -> bool {
+        let end = prompt.reuse_points[point];
+        self.images_digest == prompt.images_digest
+            && self.points.get(..=point) == Some(&prompt.reuse_points[..=point])
+            && self.ids.get(..end) == Some(&prompt.ids[..end])
+    }
+}
+
+impl PrefixStore {
+    /// A store that keeps at most `max_entries` prompts' states (0 keeps nothing).
+    pub fn new(max_entries: usize) -> Self {
+        PrefixStore { max_entries, clock: 0, entries: Vec::new(), hits: 0, misses: 0 }
+    }
+
+    /// Prompts that found a kept prefix, and prompts that had reuse points but found none.
+    pub fn hits_and_misses(&self) -> (u64, u64) {
+        (self.hits, self.misses)
+    }
+
+    /// The longest kept prefix of `prompt`: which reuse point it reaches, and its state.
+    fn longest(&mut self, prompt: &Prompt) -> Option<(usize, Cache)> {
+        self.clock += 1;
+        for point in (0..prompt.reuse_points.len()).rev() {
+            if let Some(entry) = self.entries.iter_mut().find(|e| e.covers(prompt, point)) {
+                entry.used_at = self.clock;
+                let end = prompt.reuse_points[point];
+                let state = if entry.cache.len == end { Ok(entry.cache.clone()) } else { entry.cache.truncated(end) };
+                return state.ok().map(|cache| (point, cache));
+            }
+        }
+        None
+    }
+
+    /// Keep `cache`, `prompt`'s state at its last reuse point.
+    fn keep(&mut self, prompt: &Prompt, cache: &Cache) {
+        let Some(point) = prompt.reuse_points.len().checked_sub(1) else { return };
+        if self.max_entries == 0 || self.entries.iter().any(|e| e.covers(prompt, point)) {
+            return;
+        }
+        if self.entries.len() >= self.max_entries {
+            if let Some(oldest) = self.entries.iter().enumerate().min_by_key(|(_, e)| e.used_at).map(|(i, _)| i) {
+                self.entries.swap_remove(oldest);
+            }
+        }
+        self.clock += 1;
+        self.entries.push(PrefixEntry {
+            images_digest: prompt.images_digest.clone(),
+            points: prompt.reuse_points[..=point].to_vec(),
+            ids: prompt.ids[..prompt.reuse_points[point]].to_vec(),
+            cache: cache.clone(),
+            used_at: self.clock,
+        });
+    }
+}
+
+impl LocalModel {
+    /// Prefill `prompt` into a fresh cache segment by segment, split at its reuse points,
+    /// starting after the longest prefix `store` keeps and keeping the state at each point it
+    /// computes; the last position's logits `[1, vocab]` and the whole prompt's cache.
+    ///
+    /// The segments are the same whether a prefix is found or not, so what the store held
+    /// changes the time taken, never the numbers: `--jobs 8` and `--jobs 1` judge alike.
+    pub fn prefill_reusing(&self, prompt: &Prompt, store: &mut PrefixStore) -> Result<(Tensor, Cache), LocalError> {
+        let mut cache = Cache::default();
+        if prompt.reuse_points.is_empty() {
+            let logits = self.model.prefill(&prompt.ids, prompt.pixel_values.as_ref(), &prompt.grids, &mut cache, false)?;
+            return Ok((logits, cache));
+        }
+        let (mut segment, mut start) = match store.longest(prompt) {
+            Some((point, kept)) => {
+                store.hits += 1;
+                cache = kept;
+                (point + 1, prompt.reuse_points[point])
+            }
+            None => {
+                store.misses += 1;
+                (0, 0)
+            }
+        };
+        loop {
+            let end = prompt.reuse_points.get(segment).copied().unwrap_or(prompt.ids.len());
+            let logits = if start == 0 {
+                self.model.prefill(&prompt.ids[..end], prompt.pixel_values.as_ref(), &prompt.grids, &mut cache, false)?
+            } else {
+                self.model.extend(&prompt.ids[start..end], &mut cache, false)?
+            };
+            if segment == prompt.reuse_points.len() {
+                return Ok((logits, cache));
+            }
+            if segment + 1 == prompt.reuse_points.len() {
+                store.keep(prompt, &cache);
+            }
+            (segment, start) = (segment + 1, end);
+        }
+    }
+}
+
 /// Image bounds of a precritic-trained checkpoint or adapter (`{"min_pixels", "max_pixels"}`).
 pub const SETTINGS_FILE: &str = "precritic.json";
 
@@ -631,7 +817,7 @@ impl Row {
 /// The thread that owns decoding for a [`LocalCritic`]: concurrent judges (`run --jobs N`) send
 /// their prompts here, and every sequence in flight is decoded in one batch, a new request
 /// joining at the next step (continuous batching) instead of waiting for the others to finish.
-fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, max_rows: usize) {
+fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, max_rows: usize, mut prefixes: PrefixStore) {
     let mut rows: Vec<Row> = Vec::new();
     let mut batch: Option<BatchCache> = None;
     let mut next: Vec<u32> = Vec::new();
@@ -651,12 +837,8 @@ fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, ma
             }
         }
         for job in arrived {
-            let mut cache = Cache::default();
-            let first = model
-                .model
-                .prefill(&job.prompt.ids, job.prompt.pixel_values.as_ref(), &job.prompt.grids, &mut cache, false)
-                .and_then(|l| Ok(l.squeeze(0)?.to_vec1::<f32>()?));
-            let first = match first {
+            let first = model.prefill_reusing(&job.prompt, &mut prefixes).and_then(|(l, cache)| Ok((l.squeeze(0)?.to_vec1::<f32>()?, cache)));
+            let (first, cache) = match first {
                 Ok(f) => f,
                 Err(e) => {
                     let _ = job.reply.send(Err(e.to_string()));
@@ -760,6 +942,7 @@ pub const PARAMS: &[&str] = &[
     "pillow",
     "adapter",
     "max_batch",
+    "prefix_cache",
     "force_verdict",
     "quant",
     "gguf",
@@ -793,6 +976,7 @@ impl LocalCritic {
             seed: 0,
         };
         let max_batch = num("max_batch", 1.0..=1024.0, 16.0)? as usize;
+        let prefix_cache = num("prefix_cache", 0.0..=1e6, 8.0)? as usize;
         let force_verdict = match spec.param("force_verdict") {
             None | Some("false") => false,
             Some("true") => true,
@@ -832,7 +1016,7 @@ impl LocalCritic {
         let worker_model = model.clone();
         std::thread::Builder::new()
             .name("local-critic-batch".into())
-            .spawn(move || batch_worker(worker_model, rx, max_batch))
+            .spawn(move || batch_worker(worker_model, rx, max_batch, PrefixStore::new(prefix_cache)))
             .map_err(|e| spec_err(spec, format!("starting the batching thread: {e}")))?;
         let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
         Ok(LocalCritic { spec: spec.to_string(), model, jobs: tx, heavy: tokio::sync::Semaphore::new(cores), sampling, force_verdict })
@@ -914,7 +1098,7 @@ impl Critic for LocalCritic {
         let model = self.model.clone();
         let (system, user_text) = (text_prompt.system, text_prompt.user_text);
         let permit = self.heavy.acquire().await.map_err(|_| ComponentError::fatal("the local critic is shutting down"))?;
-        let prompt = tokio::task::spawn_blocking(move || model.prompt(&system, &user_text, Some(&png), ""))
+        let prompt = tokio::task::spawn_blocking(move || model.prompt_split(&system, &user_text, &[&png], "", crate::prompts::REUSE_MARKERS))
             .await
             .map_err(|e| ComponentError::fatal(format!("the local critic's task failed: {e}")))?
             .map_err(|e| ComponentError::fatal(e.to_string()))?;

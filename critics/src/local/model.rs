@@ -532,6 +532,24 @@ pub struct Cache {
     pub rope_delta: i64,
 }
 
+impl Cache {
+    /// Each layer's keys and values, `[1, kv_heads, len, head_dim]`.
+    pub fn layers(&self) -> impl Iterator<Item = (&Tensor, &Tensor)> {
+        self.kv.iter().flatten().map(|(k, v)| (k, v))
+    }
+
+    /// The state after its first `len` tokens (views, nothing copied): under causal attention
+    /// the keys and values of a position depend on the tokens up to it only.
+    pub fn truncated(&self, len: usize) -> Result<Cache> {
+        let kv = self
+            .kv
+            .iter()
+            .map(|layer| layer.as_ref().map(|(k, v)| Ok::<_, LocalError>((k.narrow(2, 0, len)?, v.narrow(2, 0, len)?))).transpose())
+            .collect::<Result<_>>()?;
+        Ok(Cache { kv, len, rope_delta: self.rope_delta })
+    }
+}
+
 /// Key/value caches of several sequences decoded in lock-step: one row per sequence, each
 /// left-padded to the longest, with the padding masked out of attention.
 #[derive(Debug, Clone)]

@@ -14,7 +14,7 @@
 
 use harness::geometry::{smart_resize, ResizeParams};
 pub use harness::resample::PassOrder;
-use harness::resample::{clip8, taps, Kernel, PRECISION_BITS};
+use harness::resample::{clip8, taps, Kernel, ROUNDING};
 use harness::Size;
 
 use super::LocalError;
@@ -80,17 +80,23 @@ fn coeffs(in_size: usize, out_size: usize) -> Vec<(usize, Vec<i32>)> {
 }
 
 /// One horizontal pass: `w x h` RGB to `out_w x h`.
+///
+/// Sums in `i32`, as PIL's `ImagingResampleHorizontal_8bpc` does: 255 times the taps' absolute
+/// sum (at most ~1.25 · 2^22 for BICUBIC's negative lobes) stays far below `i32::MAX`, and integer
+/// sums do not depend on their order, so the three channels of a pixel accumulate side by side.
 fn horizontal_pass(rgb: &[u8], w: usize, h: usize, out_w: usize) -> Vec<u8> {
     let cs = coeffs(w, out_w);
     let mut out = vec![0u8; out_w * h * 3];
-    for y in 0..h {
-        for (xx, (xmin, k)) in cs.iter().enumerate() {
-            for c in 0..3 {
-                let mut ss: i64 = 1 << (PRECISION_BITS - 1);
-                for (i, &kv) in k.iter().enumerate() {
-                    ss += i64::from(rgb[(y * w + xmin + i) * 3 + c]) * i64::from(kv);
-                }
-                out[(y * out_w + xx) * 3 + c] = clip8(ss);
+    for (src, dst) in rgb.chunks_exact(w * 3).zip(out.chunks_exact_mut(out_w * 3)).take(h) {
+        for ((xmin, k), px) in cs.iter().zip(dst.chunks_exact_mut(3)) {
+            let mut ss = [ROUNDING; 3];
+            for (p, &kv) in src[xmin * 3..].chunks_exact(3).zip(k) {
+                ss[0] += i32::from(p[0]) * kv;
+                ss[1] += i32::from(p[1]) * kv;
+                ss[2] += i32::from(p[2]) * kv;
+            }
+            for (d, s) in px.iter_mut().zip(ss) {
+                *d = clip8(i64::from(s));
             }
         }
     }
@@ -98,18 +104,23 @@ fn horizontal_pass(rgb: &[u8], w: usize, h: usize, out_w: usize) -> Vec<u8> {
 }
 
 /// One vertical pass: `w x h` RGB to `w x out_h`.
+///
+/// Each output row is a weighted sum of whole input rows, accumulated a row at a time in `i32`
+/// (see [`horizontal_pass`] for why that is PIL's exact arithmetic): contiguous, so it runs at the
+/// vector width instead of striding down a column per byte.
 fn vertical_pass(rgb: &[u8], w: usize, h: usize, out_h: usize) -> Vec<u8> {
-    let cs = coeffs(h, out_h);
-    let mut out = vec![0u8; w * out_h * 3];
-    for (yy, (ymin, k)) in cs.iter().enumerate() {
-        for x in 0..w {
-            for c in 0..3 {
-                let mut ss: i64 = 1 << (PRECISION_BITS - 1);
-                for (i, &kv) in k.iter().enumerate() {
-                    ss += i64::from(rgb[((ymin + i) * w + x) * 3 + c]) * i64::from(kv);
-                }
-                out[(yy * w + x) * 3 + c] = clip8(ss);
+    let row = w * 3;
+    let mut out = vec![0u8; row * out_h];
+    let mut acc = vec![ROUNDING; row];
+    for ((ymin, k), dst) in coeffs(h, out_h).iter().zip(out.chunks_exact_mut(row)) {
+        acc.fill(ROUNDING);
+        for (src, &kv) in rgb[ymin * row..].chunks_exact(row).zip(k) {
+            for (a, &v) in acc.iter_mut().zip(src) {
+                *a += i32::from(v) * kv;
             }
+        }
+        for (d, &a) in dst.iter_mut().zip(&acc) {
+            *d = clip8(i64::from(a));
         }
     }
     out
@@ -188,6 +199,7 @@ pub fn preprocess(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use harness::resample::PRECISION_BITS;
 
     #[test]
     fn alpha_paste_matches_pils_integer_rounding() {
