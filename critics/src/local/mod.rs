@@ -6,8 +6,9 @@
 //! `pixel_values`, `model.rs` is the network (single-sequence and batched decoding, teacher-forced
 //! logits for training), `attention.rs` its fused causal attention (forward and backward),
 //! `lora.rs` PEFT-format adapters and merges. Concurrent judges share one decoding thread that
-//! batches every sequence in flight and keeps recent prompts' prefix states ([`PrefixStore`]). Verified against transformers on a tiny random model
-//! (`critics/tests/local_parity.rs`, fixture made by `scripts/qwen25vl_fixture.py`).
+//! batches every sequence in flight and keeps recent prompts' prefix states ([`PrefixStore`]).
+//! Verified against transformers on a tiny random model (`critics/tests/local_parity.rs`,
+//! fixture made by `scripts/qwen25vl_fixture.py`).
 
 mod attention;
 pub mod config;
@@ -129,8 +130,8 @@ pub struct Prompt {
     /// for prefilling; the key/value state at each is kept and reused by a later prompt that
     /// starts with the same tokens and images ([`PrefixStore`]). Empty: one prefill.
     pub reuse_points: Vec<usize>,
-    /// SHA-256 of the images' encoded bytes, in order (empty without images): with the tokens,
-    /// what a reused prefix must match.
+    /// SHA-256 of the images' encoded bytes, in order (empty without images or reuse points):
+    /// with the tokens, what a reused prefix must match.
     pub images_digest: String,
 }
 
@@ -377,7 +378,8 @@ impl LocalModel {
             }
         }
         reuse_points.retain(|&p| p > last_image_end && p < expanded);
-        let images_digest = if images.is_empty() { String::new() } else { harness::observation::hex_sha256(&images.concat()) };
+        // Only a prompt that may be reused needs its images named.
+        let images_digest = if images.is_empty() || reuse_points.is_empty() { String::new() } else { harness::observation::hex_sha256(&images.concat()) };
         let ids = self.expand_image_pads(ids, &tokens)?;
         Ok(Prompt { ids, pixel_values, grids, rendered, reuse_points, images_digest })
     }
@@ -827,7 +829,11 @@ fn batch_worker(model: Arc<LocalModel>, jobs: std::sync::mpsc::Receiver<Job>, ma
         if rows.is_empty() {
             match jobs.recv() {
                 Ok(job) => arrived.push(job),
-                Err(_) => return,
+                Err(_) => {
+                    let (hits, misses) = prefixes.hits_and_misses();
+                    tracing::debug!(hits, misses, "local critic: prompts that started from a kept prefix, and that found none");
+                    return;
+                }
             }
         }
         while rows.len() + arrived.len() < max_rows {
