@@ -16,8 +16,9 @@ use super::LocalError;
 /// (`candle_core::utils::get_num_threads`), and unless `RAYON_NUM_THREADS` is set that means
 /// `num_cpus::get_physical`, which reads and parses `/proc/cpuinfo` each time — a kernel
 /// formatting pass per product, whose cost grows with the machine's core count. Decoding one
-/// sequence runs thousands of small products a second; on the 2-core machine this was a fifth
-/// of a `local:` critic's judging time at `run --jobs 1`. This reads candle's own choice once and
+/// sequence runs thousands of small products a second; on the 2-core machine the reads were 10 %
+/// of a `local:` critic's CPU samples at `run --jobs 1` and about half its wall time (~105 µs a
+/// read, half of it waiting). This reads candle's own choice once and
 /// records it in `RAYON_NUM_THREADS`, which candle then reads instead, so candle runs on the same
 /// number of threads as before. rayon's global pool (synthesis, the flywheel, the attention
 /// kernel's tiles), which reads the same variable, is built here first at its own default size
