@@ -21,6 +21,10 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     critics::local::device::settle_cpu_threads();
     let cli = cli::Cli::parse();
+    if matches!(cli.command, cli::Command::Train(_)) {
+        // Training's steps re-allocate gigabytes; its memory stays at a step's peak anyway.
+        trainer::native::memory::keep_freed_memory_mapped();
+    }
     init_tracing(cli.verbose, cli.quiet);
     match commands::dispatch(cli) {
         Ok(code) => code,

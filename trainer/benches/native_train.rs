@@ -154,6 +154,8 @@ fn inference_rows(dir: &Path, i: &Inputs, inputs_path: &Path, new: usize) {
 fn main() {
     // As the binary does: otherwise every candle matrix product reads /proc/cpuinfo.
     critics::local::device::settle_cpu_threads();
+    // As `precritic train` does.
+    trainer::native::memory::keep_freed_memory_mapped();
     let tiny = repo().join("critics/tests/data/qwen25vl_tiny");
     let tmp = tempfile::tempdir().unwrap();
     let m = LocalModel::load(&tiny, DType::F32, &Device::Cpu).unwrap();

@@ -13,6 +13,7 @@ pub mod algos;
 pub mod checkpoint;
 pub mod data;
 pub mod grpo;
+pub mod memory;
 pub mod metrics;
 pub mod optim;
 pub mod sft;
