@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use harness::geometry::{smart_resize, ResizeParams};
-use harness::model::image::{decode_rgbx, encode_jpeg_rgbx, jpeg, prepare, resize_rgbx};
+use harness::model::image::{decode_rgbx, encode_jpeg_rgbx, jpeg, prepare, resize_rgbx, resize_rgbx_fast_image_resize, scratch};
 use harness::model::ImagePolicy;
 use harness::Size;
 
@@ -121,6 +121,8 @@ fn main() {
         println!("  libjpeg-turbo (this build's encoder) {:.2} ms/image: `model::image::jpeg` is {:.2}x its speed", per(encode, images), encode / own);
     }
 
+    desktop_resize();
+
     let python = std::env::var("PRECRITIC_PIL_PYTHON").unwrap_or_else(|_| "python3".into());
     let input = serde_json::json!({
         "rounds": rounds,
@@ -159,4 +161,81 @@ fn main() {
         f("resize") / rounds as f64 / resize,
         f("encode") / rounds as f64 / encode
     );
+}
+
+/// The coordinator's resize, a 1920x1080 screenshot to OS-Oracle's 1876x1036 (and the sim's
+/// phone and laptop sizes to theirs), and each pass alone,
+/// on the kernels `resize_rgbx` picks (AVX-512 where the CPU has it) and on `fast_image_resize`'s,
+/// interleaved in one process. The convolution does not branch on the pixels, so noise does.
+fn desktop_resize() {
+    for size in [Size::new(1920, 1080), Size::new(1080, 2400), Size::new(1280, 800)] {
+        resize_at(size);
+    }
+}
+
+/// [`desktop_resize`] at one screen size.
+fn resize_at(size: Size) {
+    let target = smart_resize(size, ResizeParams::OS_ORACLE).unwrap();
+    let width = u64::from(size.width);
+    // As the fleet's loopback VMs draw them: flat panels, and a band of noise every 270 rows.
+    let px: Vec<u8> = (0..width * u64::from(size.height) * 4)
+        .map(|i| {
+            let (x, y) = (i / 4 % width, i / 4 / width);
+            if y % 270 < 24 {
+                (i.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40) as u8
+            } else if x > 240 && x < 1420 && y > 120 && y < 900 {
+                246
+            } else {
+                [60, 90, 160, 255][(i % 4) as usize]
+            }
+        })
+        .collect();
+    let rounds = 20;
+    let mut copy = vec![0u8; px.len()];
+    let t = Instant::now();
+    for _ in 0..rounds {
+        copy.copy_from_slice(&px);
+        std::hint::black_box(&mut copy);
+    }
+    let copy_ms = t.elapsed().as_secs_f64() / f64::from(rounds) * 1000.0;
+    println!("{size} -> {target}, {rounds} rounds each, interleaved (one copy of the frame: {copy_ms:.2} ms):");
+    for (name, to) in [("both passes", target), ("horizontal", Size::new(target.width, size.height)), ("vertical", Size::new(size.width, target.height))] {
+        let (mut ours, mut theirs) = (0.0, 0.0);
+        for _ in 0..rounds {
+            // Inputs copied into reused buffers before the clock starts, outputs handed back, as
+            // the coordinator's preparations do (`model::image::scratch`).
+            let input = || {
+                let mut buf = scratch::take(px.len());
+                buf.copy_from_slice(&px);
+                buf
+            };
+            let (a_in, b_in) = (input(), input());
+            let t = Instant::now();
+            let a = resize_rgbx(a_in, size, to).unwrap();
+            ours += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let b = resize_rgbx_fast_image_resize(b_in, size, to).unwrap();
+            theirs += t.elapsed().as_secs_f64();
+            assert!(a == b, "the kernels disagree");
+            scratch::give(a);
+            scratch::give(b);
+        }
+        let ms = |x: f64| x / f64::from(rounds) * 1000.0;
+        println!("  {name:<12} precritic {:.2} ms, fast_image_resize {:.2} ms: {:.2}x", ms(ours), ms(theirs), theirs / ours);
+    }
+    let small = resize_rgbx(px, size, target).unwrap();
+    let (mut ours, mut theirs) = (0.0, 0.0);
+    for _ in 0..rounds {
+        let t = Instant::now();
+        std::hint::black_box(jpeg::encode(&small, target, 4, 95).unwrap());
+        ours += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let mut out = Vec::with_capacity(small.len() / 16);
+        let mut other = jpeg_encoder::Encoder::new(&mut out, 95);
+        other.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+        other.encode(&small, target.width as u16, target.height as u16, jpeg_encoder::ColorType::Rgba).unwrap();
+        theirs += t.elapsed().as_secs_f64();
+    }
+    let ms = |x: f64| x / f64::from(rounds) * 1000.0;
+    println!("  JPEG q95 of the resized frame: `model::image::jpeg` {:.2} ms, `jpeg-encoder` {:.2} ms ({:.2}x)", ms(ours), ms(theirs), theirs / ours);
 }

@@ -3,8 +3,9 @@
 //! OS-Oracle's API path (`inferencer.OaiInferencer._convert_messages_openai`) resizes every
 //! image with its critic `smart_resize` bounds using PIL's LANCZOS filter and re-encodes it as a
 //! JPEG at quality 95. This does the same with `fast_image_resize` (SIMD convolution on the scheme
-//! Pillow uses: a Lanczos-3 kernel widened by the scale, 8-bit passes) and [`jpeg`] (our own
-//! encoder, which writes the bytes Pillow writes for the same pixels). Sizes match exactly;
+//! Pillow uses: a Lanczos-3 kernel widened by the scale, 8-bit passes; on CPUs with AVX-512 the
+//! RGBX passes run on `convolve`'s kernels instead, which give its bytes exactly) and [`jpeg`]
+//! (our own encoder, which writes the bytes Pillow writes for the same pixels). Sizes match exactly;
 //! resized pixels differ from Pillow's by at most a few levels (the tolerance is measured in
 //! `harness/tests/image_parity.rs` against goldens that `scripts/golden_lanczos.py` makes with
 //! Pillow itself); the JPEG of given pixels is Pillow's to the byte (`scripts/golden_jpeg.py`).
@@ -70,32 +71,59 @@ pub fn encode_png(img: &RgbImage) -> Result<Vec<u8>, ImageError> {
 /// first when the height shrinks by more than twice what the width does).
 pub fn resize_lanczos(img: RgbImage, target: Size) -> Result<RgbImage, ImageError> {
     let (w, h) = img.dimensions();
-    let out = resize_pixels(img.into_raw(), Size::new(w, h), target, fr::PixelType::U8x3)?;
+    let out = resize_pixels(img.into_raw(), Size::new(w, h), target, fr::PixelType::U8x3, Kernels::Fastest)?;
     RgbImage::from_raw(target.width, target.height, out).ok_or_else(|| ImageError("resized buffer of the wrong size".into()))
 }
 
 /// [`resize_lanczos`] on RGBX pixels (4 bytes a pixel, the fourth ignored), what [`prepare`] uses.
+///
+/// Each pass runs on the AVX-512 kernels of `convolve` where the CPU has them (the same bytes
+/// as `fast_image_resize`, which runs elsewhere).
 pub fn resize_rgbx(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, ImageError> {
-    resize_pixels(px, size, target, fr::PixelType::U8x4)
+    resize_pixels(px, size, target, fr::PixelType::U8x4, Kernels::Fastest)
+}
+
+/// [`resize_rgbx`] on `fast_image_resize`'s kernels only: the baseline the AVX-512 passes are
+/// compared with, byte for byte in the tests and for speed in the `screenshot_prep` bench.
+pub fn resize_rgbx_fast_image_resize(px: Vec<u8>, size: Size, target: Size) -> Result<Vec<u8>, ImageError> {
+    resize_pixels(px, size, target, fr::PixelType::U8x4, Kernels::FastImageResize)
+}
+
+/// Which convolution kernels a resize runs on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernels {
+    /// `convolve`'s where they apply, else `fast_image_resize`'s.
+    Fastest,
+    /// `fast_image_resize`'s.
+    FastImageResize,
 }
 
 /// [`resize_lanczos`] on packed pixels of `kind` (RGB, or RGBX whose fourth byte is ignored).
-fn resize_pixels(px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> Result<Vec<u8>, ImageError> {
+fn resize_pixels(px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType, kernels: Kernels) -> Result<Vec<u8>, ImageError> {
     let vertical_first = PassOrder::Pillow13.vertical_first(size.width as usize, size.height as usize, target.width as usize, target.height as usize);
     let first = if vertical_first { Size::new(size.width, target.height) } else { Size::new(target.width, size.height) };
     let mut resizer = fr::Resizer::new();
-    let once = resize_pass(&mut resizer, px, size, first, kind)?;
-    resize_pass(&mut resizer, once, first, target, kind)
+    let once = resize_pass(&mut resizer, px, size, first, kind, kernels)?;
+    resize_pass(&mut resizer, once, first, target, kind, kernels)
 }
 
-/// One resize with `fast_image_resize`; a size that keeps one side resamples only the other.
+/// One resize, on `convolve`'s AVX-512 kernels when `kernels` and the CPU allow (RGBX only),
+/// else with `fast_image_resize`; a size that keeps one side resamples only the other.
 /// `px` goes back to the [`scratch`] buffers once read.
-fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType) -> Result<Vec<u8>, ImageError> {
+fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size, kind: fr::PixelType, kernels: Kernels) -> Result<Vec<u8>, ImageError> {
     if size == target {
         return Ok(px);
     }
-    let src = fr::images::Image::from_vec_u8(size.width, size.height, px, kind).map_err(|e| ImageError(e.to_string()))?;
     let len = target.width as usize * target.height as usize * kind.size();
+    if kind == fr::PixelType::U8x4 && kernels == Kernels::Fastest {
+        let mut dst = scratch::take(len);
+        if convolve::resample(&px, size, target, &mut dst) {
+            scratch::give(px);
+            return Ok(dst);
+        }
+        scratch::give(dst);
+    }
+    let src = fr::images::Image::from_vec_u8(size.width, size.height, px, kind).map_err(|e| ImageError(e.to_string()))?;
     let mut dst = fr::images::Image::from_vec_u8(target.width, target.height, scratch::take(len), kind).map_err(|e| ImageError(e.to_string()))?;
     let lanczos = fr::Filter::new("Lanczos3, one sine a tap", lanczos3, 3.0).map_err(|e| ImageError(e.to_string()))?;
     let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Custom(lanczos))).use_alpha(false);
@@ -119,6 +147,7 @@ fn lanczos3(x: f64) -> f64 {
     t * (3.0 - 4.0 * t * t) * t / (3.0 * third * third)
 }
 
+mod convolve;
 pub mod jpeg;
 pub mod png_rows;
 

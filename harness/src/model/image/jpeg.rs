@@ -14,8 +14,9 @@
 //! blocks go through the DCT and the quantisation at once, one a vector lane, as plain loops
 //! that `pulp` has compiled for the widest vector unit it finds (AVX2 where there is one, picked
 //! at run time; the same code without it elsewhere); the division by each quantiser is a
-//! multiplication; the entropy coder skips zero coefficients by a bit mask and writes 32 bits at
-//! a time when none of their bytes needs stuffing.
+//! multiplication; eight flat blocks side by side (a screenshot's panels) skip the DCT, whose
+//! exact output for them is the DC alone; the entropy coder skips zero coefficients by a bit mask
+//! and writes 32 bits at a time when none of their bytes needs stuffing.
 //!
 //! The edges follow libjpeg exactly, since they change bytes: the last column and row are
 //! repeated out to whole blocks (chroma is averaged from repeated columns but repeated as rows),
@@ -556,6 +557,17 @@ type Lanes = [i32; LANES];
 #[inline(always)]
 fn transform_row(samples: &[u8], stride: usize, table: &QuantTable, groups: &mut [Group]) {
     for (index, out) in groups.iter_mut().enumerate() {
+        if let Some(levels) = flat_blocks(samples, stride, index) {
+            // Eight flat blocks: the transform of a constant block is exactly its DC, 64 times
+            // the centred level (every other output of the flow graph is a sum of differences
+            // of equal samples, rounded from 0), so the quantised DC is all there is to it.
+            // Screenshots are mostly flat panels.
+            let dc: Lanes = std::array::from_fn(|b| 64 * (i32::from(levels[b]) - 128));
+            out.coefficients = [[0; LANES]; 64];
+            out.coefficients[0] = quantise(&dc, table.half[0] as u32, table.multiplier[0], table.shift[0]);
+            out.nonzero = std::array::from_fn(|b| u64::from(out.coefficients[0][b] != 0));
+            continue;
+        }
         let mut g = [[0i32; LANES]; 64];
         for r in 0..8 {
             let row = &samples[r * stride + index * LANES * 8..][..LANES * 8];
@@ -593,6 +605,25 @@ fn transform_row(samples: &[u8], stride: usize, table: &QuantTable, groups: &mut
         }
         out.nonzero = nonzero;
     }
+}
+
+/// The level of each of group `index`'s eight blocks if every one of them is flat (its 64
+/// samples equal), else `None`.
+#[inline(always)]
+fn flat_blocks(samples: &[u8], stride: usize, index: usize) -> Option<[u8; LANES]> {
+    let word = |r: usize, b: usize| {
+        let at = r * stride + (index * LANES + b) * 8;
+        samples.get(at..at + 8).and_then(|eight| <[u8; 8]>::try_from(eight).ok()).map(u64::from_le_bytes)
+    };
+    let mut levels = [0u8; LANES];
+    for (b, level) in levels.iter_mut().enumerate() {
+        let first = word(0, b)?;
+        *level = first as u8;
+        if first != u64::from(*level) * 0x0101_0101_0101_0101 || (1..8).any(|r| word(r, b) != Some(first)) {
+            return None;
+        }
+    }
+    Some(levels)
 }
 
 /// `x / d` rounded half away from zero, as libjpeg quantises, for `d` given as its half, a
