@@ -121,7 +121,7 @@ fn main() {
         println!("  libjpeg-turbo (this build's encoder) {:.2} ms/image: `model::image::jpeg` is {:.2}x its speed", per(encode, images), encode / own);
     }
 
-    desktop_resize();
+    resize_at_screen_sizes();
 
     let python = std::env::var("PRECRITIC_PIL_PYTHON").unwrap_or_else(|_| "python3".into());
     let input = serde_json::json!({
@@ -166,14 +166,14 @@ fn main() {
 /// The coordinator's resize, a 1920x1080 screenshot to OS-Oracle's 1876x1036 (and the sim's
 /// phone and laptop sizes to theirs), and each pass alone,
 /// on the kernels `resize_rgbx` picks (AVX-512 where the CPU has it) and on `fast_image_resize`'s,
-/// interleaved in one process. The convolution does not branch on the pixels, so noise does.
-fn desktop_resize() {
+/// interleaved in one process, then our JPEG against `jpeg-encoder` on the resized frame.
+fn resize_at_screen_sizes() {
     for size in [Size::new(1920, 1080), Size::new(1080, 2400), Size::new(1280, 800)] {
         resize_at(size);
     }
 }
 
-/// [`desktop_resize`] at one screen size.
+/// [`resize_at_screen_sizes`] at one screen size.
 fn resize_at(size: Size) {
     let target = smart_resize(size, ResizeParams::OS_ORACLE).unwrap();
     let width = u64::from(size.width);

@@ -115,16 +115,13 @@ fn resize_pass(resizer: &mut fr::Resizer, px: Vec<u8>, size: Size, target: Size,
         return Ok(px);
     }
     let len = target.width as usize * target.height as usize * kind.size();
-    if kind == fr::PixelType::U8x4 && kernels == Kernels::Fastest {
-        let mut dst = scratch::take(len);
-        if convolve::resample(&px, size, target, &mut dst) {
-            scratch::give(px);
-            return Ok(dst);
-        }
-        scratch::give(dst);
+    let mut out = scratch::take(len);
+    if kind == fr::PixelType::U8x4 && kernels == Kernels::Fastest && convolve::resample(&px, size, target, &mut out) {
+        scratch::give(px);
+        return Ok(out);
     }
     let src = fr::images::Image::from_vec_u8(size.width, size.height, px, kind).map_err(|e| ImageError(e.to_string()))?;
-    let mut dst = fr::images::Image::from_vec_u8(target.width, target.height, scratch::take(len), kind).map_err(|e| ImageError(e.to_string()))?;
+    let mut dst = fr::images::Image::from_vec_u8(target.width, target.height, out, kind).map_err(|e| ImageError(e.to_string()))?;
     let lanczos = fr::Filter::new("Lanczos3, one sine a tap", lanczos3, 3.0).map_err(|e| ImageError(e.to_string()))?;
     let options = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Custom(lanczos))).use_alpha(false);
     resizer.resize(&src, &mut dst, &options).map_err(|e| ImageError(e.to_string()))?;

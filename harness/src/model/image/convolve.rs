@@ -124,22 +124,17 @@ pub(super) fn resample(src: &[u8], size: Size, target: Size, dst: &mut [u8]) -> 
     #[cfg(target_arch = "x86_64")]
     if let Some(simd) = pulp::x86::V4::try_new() {
         if h == th && w != tw {
-            let weights = lanczos3_weights(w, tw);
+            let weights = KEPT_WEIGHTS.get(w, tw);
             simd.vectorize(Horizontal { simd, src, w, h, dst, tw, weights: &weights });
             return true;
         }
         if w == tw && h != th {
-            let weights = lanczos3_weights(h, th);
+            let weights = KEPT_WEIGHTS.get(h, th);
             simd.vectorize(Vertical { simd, src, row_bytes: w * 4, dst, weights: &weights });
             return true;
         }
     }
     false
-}
-
-/// [`Weights`] of Lanczos-3 from `in_size` to `out_size`, from [`KEPT_WEIGHTS`].
-fn lanczos3_weights(in_size: usize, out_size: usize) -> Arc<Weights> {
-    KEPT_WEIGHTS.get(in_size, out_size)
 }
 
 /// The weights of the last few pairs of sizes resized. A coordinator resizes every screenshot
@@ -161,6 +156,7 @@ impl WeightsKept {
         WeightsKept { kept: Mutex::new(Vec::new()), keep }
     }
 
+    /// Lanczos-3 from `in_size` to `out_size`.
     fn get(&self, in_size: usize, out_size: usize) -> Arc<Weights> {
         let key = (in_size, out_size);
         if let Some((_, weights)) = self.kept.lock().unwrap_or_else(PoisonError::into_inner).iter().find(|(k, _)| *k == key) {
