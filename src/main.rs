@@ -21,9 +21,11 @@ static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 fn main() -> ExitCode {
     critics::local::device::settle_cpu_threads();
     let cli = cli::Cli::parse();
-    if matches!(cli.command, cli::Command::Train(_)) {
-        // Training's steps re-allocate gigabytes; its memory stays at a step's peak anyway.
-        trainer::native::memory::keep_freed_memory_mapped();
+    if matches!(cli.command, cli::Command::Train(_) | cli::Command::Run(_) | cli::Command::Perf(_)) {
+        // Training's steps re-allocate gigabytes and a coordinator's steps megabytes of request
+        // bodies; either returns to the same peak anyway (`harness::memory`). `perf` measures
+        // what `run` does, so it keeps memory as `run` does.
+        harness::memory::keep_freed_memory_mapped();
     }
     init_tracing(cli.verbose, cli.quiet);
     match commands::dispatch(cli) {

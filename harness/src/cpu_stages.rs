@@ -73,7 +73,8 @@ pub fn set_counting(on: bool) {
     COUNTING.store(on, Ordering::Relaxed);
 }
 
-fn thread_cpu_nanos() -> u64 {
+/// CPU time this thread has used, nanoseconds (`CLOCK_THREAD_CPUTIME_ID`).
+pub fn thread_cpu_nanos() -> u64 {
     let t = rustix::time::clock_gettime(rustix::time::ClockId::ThreadCPUTime);
     u64::try_from(t.tv_sec).unwrap_or(0).saturating_mul(1_000_000_000).saturating_add(u64::try_from(t.tv_nsec).unwrap_or(0))
 }

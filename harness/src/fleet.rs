@@ -114,6 +114,10 @@ pub struct ProcessSample {
     pub at: f64,
     /// CPU seconds the process used so far (user + system, all threads).
     pub cpu_seconds: f64,
+    /// Of those, the seconds that taking the earlier samples cost: the benchmark's instrument,
+    /// not the coordinator's work (counting sockets reads a link per open file, ~2 000 a sample at
+    /// 1 024 episodes: a fifth of a millisecond a step if it were counted).
+    pub sampling_cpu_seconds: f64,
     /// Resident memory, bytes.
     pub rss_bytes: u64,
     /// Open sockets.
@@ -125,6 +129,16 @@ pub struct ProcessSample {
 
 /// Sample this process from `/proc/self` (Linux); `None` elsewhere.
 pub fn sample_process(at: f64) -> Option<ProcessSample> {
+    static SAMPLING_NANOS: AtomicU64 = AtomicU64::new(0);
+    let started = cpu_stages::thread_cpu_nanos();
+    // Read before this sample's own work, as `/proc/self/stat` is.
+    let sampling_cpu_seconds = SAMPLING_NANOS.load(Ordering::Relaxed) as f64 / 1e9;
+    let sample = look_at_process(at, sampling_cpu_seconds);
+    SAMPLING_NANOS.fetch_add(cpu_stages::thread_cpu_nanos().saturating_sub(started), Ordering::Relaxed);
+    sample
+}
+
+fn look_at_process(at: f64, sampling_cpu_seconds: f64) -> Option<ProcessSample> {
     let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
     // Fields after the command name, which sits in parentheses and may hold spaces.
     let rest = stat.rsplit_once(')')?.1;
@@ -143,7 +157,7 @@ pub fn sample_process(at: f64) -> Option<ProcessSample> {
     for (slot, (_, seconds)) in stage_cpu_seconds.iter_mut().zip(cpu_stages::totals()) {
         *slot = seconds;
     }
-    Some(ProcessSample { at, cpu_seconds: ticks / 100.0, rss_bytes: rss_kb * 1024, sockets, stage_cpu_seconds })
+    Some(ProcessSample { at, cpu_seconds: ticks / 100.0, sampling_cpu_seconds, rss_bytes: rss_kb * 1024, sockets, stage_cpu_seconds })
 }
 
 /// Bytes under `dir`.
@@ -180,7 +194,8 @@ pub struct FleetRow {
     /// `littles_law_steps_per_s / ideal_steps_per_s`: the injected step latency over the mean
     /// step's duration.
     pub littles_law_share_of_ideal: f64,
-    /// Coordinator CPU per step over the steady window, milliseconds.
+    /// Coordinator CPU per step over the steady window, milliseconds (the benchmark's own
+    /// sampling of the process taken out).
     pub cpu_ms_per_step: f64,
     /// The part of `cpu_ms_per_step` each stage took (`cpu_stages`), then `other`: what no stage
     /// counts (HTTP over the sockets, the async runtime, the kernel's copies, the loop itself).
@@ -244,7 +259,9 @@ pub fn summarise(concurrent: usize, step_latency_s: f64, probe: &StepProbe, samp
     let at_or_before = |t: f64| samples.iter().rev().find(|s| s.at <= t).or(samples.first()).copied();
     let (start, end) = (at_or_before(from), at_or_before(to));
     let (cpu, rss_start, rss_end, sample_span) = match (start, end) {
-        (Some(a), Some(b)) => (b.cpu_seconds - a.cpu_seconds, a.rss_bytes, b.rss_bytes, (b.at - a.at).max(1e-9)),
+        (Some(a), Some(b)) => {
+            ((b.cpu_seconds - a.cpu_seconds) - (b.sampling_cpu_seconds - a.sampling_cpu_seconds), a.rss_bytes, b.rss_bytes, (b.at - a.at).max(1e-9))
+        }
         _ => (f64::NAN, 0, 0, span),
     };
     let steps_in_samples = match (start, end) {
@@ -302,6 +319,8 @@ mod tests {
     fn this_process_can_be_sampled() {
         let s = sample_process(0.0).expect("/proc/self on Linux");
         assert!(s.rss_bytes > 1_000_000 && s.cpu_seconds >= 0.0);
+        let next = sample_process(0.0).expect("/proc/self on Linux");
+        assert!(next.sampling_cpu_seconds > s.sampling_cpu_seconds, "the first sample's own CPU is counted as the instrument's");
     }
 
     #[test]
@@ -317,8 +336,23 @@ mod tests {
         assert_eq!(times.len(), 1, "one cell had two steps");
         assert!(times[0] >= 0.02);
         let samples = [
-            ProcessSample { at: 0.0, cpu_seconds: 1.0, rss_bytes: 10_000_000, sockets: 3, stage_cpu_seconds: [0.0; Stage::ALL.len()] },
-            ProcessSample { at: 10.0, cpu_seconds: 1.3, rss_bytes: 12_000_000, sockets: 5, stage_cpu_seconds: [0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.09, 0.0] },
+            ProcessSample {
+                at: 0.0,
+                cpu_seconds: 1.0,
+                sampling_cpu_seconds: 0.01,
+                rss_bytes: 10_000_000,
+                sockets: 3,
+                stage_cpu_seconds: [0.0; Stage::ALL.len()],
+            },
+            // 0.06 s of the 0.36 s were the samples' own: not the coordinator's.
+            ProcessSample {
+                at: 10.0,
+                cpu_seconds: 1.36,
+                sampling_cpu_seconds: 0.07,
+                rss_bytes: 12_000_000,
+                sockets: 5,
+                stage_cpu_seconds: [0.03, 0.0, 0.0, 0.0, 0.0, 0.0, 0.09, 0.0],
+            },
         ];
         let row = summarise(2, 4.0, &probe, &samples, (0.0, 10.0), 3000);
         assert_eq!(row.ideal_steps_per_s, 0.5);
@@ -345,7 +379,8 @@ mod tests {
                 probe.record_step(&cell, 15.0 * wave as f64 + 0.01 * episode as f64);
             }
         }
-        let sample = |at| ProcessSample { at, cpu_seconds: 0.0, rss_bytes: 0, sockets: 0, stage_cpu_seconds: [0.0; Stage::ALL.len()] };
+        let sample =
+            |at| ProcessSample { at, cpu_seconds: 0.0, sampling_cpu_seconds: 0.0, rss_bytes: 0, sockets: 0, stage_cpu_seconds: [0.0; Stage::ALL.len()] };
         let ideal = 8.0 / 15.0;
         let mut counted = Vec::new();
         for from in [20.0, 29.0] {

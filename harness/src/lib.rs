@@ -14,6 +14,8 @@
 //!   [`fleet`] (what one coordinator drives against loopback servers, one of which,
 //!   [`model::loopback`], is here) and [`cpu_stages`] (the CPU of each stage of a step, counted
 //!   only while a benchmark asks).
+//! - **How freed memory is kept** ([`memory`]): mimalloc's purge delay, which the binary sets for
+//!   the commands whose big buffers come back on a slower rhythm than it.
 //! - **Statistics** ([`stats`]) and **reports** ([`report`]), pure functions of a run directory.
 //! - **Offline re-use of runs**: finished episodes read back ([`recorded`]) and re-judged by another
 //!   critic ([`replay`]); append-only JSONL files with torn-line recovery ([`jsonl`]).
@@ -45,6 +47,7 @@ pub mod http;
 pub mod journal;
 pub mod jsonl;
 pub mod limits;
+pub mod memory;
 pub mod merge;
 pub mod model;
 pub mod observation;

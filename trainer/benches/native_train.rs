@@ -155,7 +155,7 @@ fn main() {
     // As the binary does: otherwise every candle matrix product reads /proc/cpuinfo.
     critics::local::device::settle_cpu_threads();
     // As `precritic train` does.
-    trainer::native::memory::keep_freed_memory_mapped();
+    harness::memory::keep_freed_memory_mapped();
     let tiny = repo().join("critics/tests/data/qwen25vl_tiny");
     let tmp = tempfile::tempdir().unwrap();
     let m = LocalModel::load(&tiny, DType::F32, &Device::Cpu).unwrap();

@@ -73,7 +73,10 @@ impl ModelClient {
     pub fn new(options: ClientOptions) -> Result<Self, ComponentError> {
         let http = reqwest::Client::builder()
             .user_agent(concat!("precritic/", env!("CARGO_PKG_VERSION")))
-            .pool_max_idle_per_host(64)
+            // No cap on idle connections: each endpoint's semaphore already bounds the calls in
+            // flight, so the pool holds at most that many, and each call goes out on one it
+            // already has. A cap below the concurrency (it was 64) made every call past it a new
+            // TCP connection: two connects a step at 1 024 concurrent episodes (`perf fleet`).
             .build()
             .map_err(|e| ComponentError::fatal(format!("building the HTTP client: {e}")))?;
         let backoff = Arc::new(Backoff::new(options.backoff_base, options.backoff_max));

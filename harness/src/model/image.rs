@@ -388,13 +388,58 @@ fn widen_rgb_shuffled(rgb: &[u8], rgbx: &mut [u8]) -> usize {
             count.min(rgbx.len() / 16) * 4
         }
     }
-    let Some(simd) = pulp::x86::V2::try_new() else { return 0 };
+    let wide = widen_rgb_shuffled_wide(rgb, rgbx);
+    let (rgb, rgbx) = (&rgb[wide * 3..], &mut rgbx[wide * 4..]);
+    let Some(simd) = pulp::x86::V2::try_new() else { return wide };
     let count = if rgb.len() >= 16 { (rgb.len() - 16) / 12 + 1 } else { 0 };
+    wide + simd.vectorize(Steps { simd, rgb, rgbx, count })
+}
+
+/// [`widen_rgb_shuffled`]'s steps sixteen pixels at a time on AVX-512 (0 without it): a dword
+/// permute moves each group of four pixels' 12 bytes to the start of its own 128-bit lane, then
+/// the same shuffle spreads them in every lane. A 1 920-pixel row then takes 30 steps for the 480
+/// of the four-pixel ones.
+#[cfg(target_arch = "x86_64")]
+fn widen_rgb_shuffled_wide(rgb: &[u8], rgbx: &mut [u8]) -> usize {
+    use pulp::bytemuck::cast;
+    use std::arch::x86_64::__m512i;
+    struct Steps<'a> {
+        simd: pulp::x86::V4,
+        rgb: &'a [u8],
+        rgbx: &'a mut [u8],
+        count: usize,
+    }
+    impl pulp::NullaryFnOnce for Steps<'_> {
+        type Output = usize;
+        #[inline(always)]
+        fn call(self) -> usize {
+            let Steps { simd, rgb, rgbx, count } = self;
+            const GROUPS: [i32; 16] = [0, 1, 2, 3, 3, 4, 5, 6, 6, 7, 8, 9, 9, 10, 11, 12];
+            const SPREAD: [u8; 16] = [0, 1, 2, 0x80, 3, 4, 5, 0x80, 6, 7, 8, 0x80, 9, 10, 11, 0x80];
+            const OPAQUE: [u8; 16] = [0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255, 0, 0, 0, 255];
+            let (groups, spread, opaque): (__m512i, __m512i, __m512i) = (cast(GROUPS), cast([SPREAD; 4]), cast([OPAQUE; 4]));
+            let (f, bw) = (simd.avx512f, simd.avx512bw);
+            for (step, out) in rgbx.chunks_exact_mut(64).take(count).enumerate() {
+                let Some(Ok(sixteen)) = rgb.get(step * 48..step * 48 + 64).map(<[u8; 64]>::try_from) else { return step * 16 };
+                let lanes = f._mm512_permutexvar_epi32(groups, cast(sixteen));
+                let wide = f._mm512_or_si512(bw._mm512_shuffle_epi8(lanes, spread), opaque);
+                out.copy_from_slice(&cast::<__m512i, [u8; 64]>(wide));
+            }
+            count.min(rgbx.len() / 64) * 16
+        }
+    }
+    let Some(simd) = pulp::x86::V4::try_new() else { return 0 };
+    let count = if rgb.len() >= 64 { (rgb.len() - 64) / 48 + 1 } else { 0 };
     simd.vectorize(Steps { simd, rgb, rgbx, count })
 }
 
 #[cfg(not(target_arch = "x86_64"))]
 fn widen_rgb_shuffled(_rgb: &[u8], _rgbx: &mut [u8]) -> usize {
+    0
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn widen_rgb_shuffled_wide(_rgb: &[u8], _rgbx: &mut [u8]) -> usize {
     0
 }
 
@@ -643,14 +688,16 @@ mod tests {
 
     #[test]
     fn widening_gives_the_plain_loops_bytes_at_every_length() {
-        let rgb: Vec<u8> = (0..3 * 40).map(|i| (i * 73 % 251) as u8).collect();
-        for pixels in 0..=40 {
+        let rgb: Vec<u8> = (0..3 * 80).map(|i| (i * 73 % 251) as u8).collect();
+        for pixels in 0..=80 {
             // A stale buffer, as the scratch buffers are: every byte must be written.
             let mut out = vec![7u8; pixels * 4];
             widen_rgb(&rgb[..pixels * 3], &mut out);
             assert_eq!(out, plain(&rgb[..pixels * 3]), "{pixels} pixels");
         }
-        assert!(widen_rgb_shuffled(&rgb, &mut [0; 40 * 4]) >= 36 || !cfg!(target_arch = "x86_64"), "the shuffle ran");
+        assert!(widen_rgb_shuffled(&rgb[..120], &mut [0; 40 * 4]) >= 36 || !cfg!(target_arch = "x86_64"), "the shuffle ran");
+        let wide_cpu = cfg!(target_arch = "x86_64") && pulp::x86::V4::try_new().is_some();
+        assert!(widen_rgb_shuffled_wide(&rgb, &mut [0; 80 * 4]) >= 64 || !wide_cpu, "the AVX-512 steps ran");
     }
 
     #[test]

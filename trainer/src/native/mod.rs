@@ -13,7 +13,6 @@ pub mod algos;
 pub mod checkpoint;
 pub mod data;
 pub mod grpo;
-pub mod memory;
 pub mod metrics;
 pub mod optim;
 pub mod sft;

@@ -436,19 +436,74 @@ fn convert_row<const BPP: usize>(src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &m
 /// in two halves that fit 16 bits (38470 = 22086 + 16384) and B's (Cb) and R's (Cr) 32768 as
 /// 16384 doubled, so every sum is the one the plain loop computes. The encoder runs 3–5 % faster
 /// for it (1876x1036 at quality 95: 4.41 against 4.56 ms).
+///
+/// With AVX-512 the same arithmetic runs sixteen pixels at a time, and one dword permute gathers
+/// each channel's sixteen bytes for one store instead of six 4-byte copies: a 1876x1036 frame's
+/// rows convert in 0.32–0.38 ms against 0.68–0.96 (five rounds each, one process, the row in
+/// cache). The conversion was 6 % of a 1 024-episode `perf fleet` coordinator's CPU (`perf`).
 #[derive(Clone, Copy)]
 struct RgbxToYcc {
     #[cfg(target_arch = "x86_64")]
     simd: pulp::x86::V3,
+    #[cfg(target_arch = "x86_64")]
+    wide: Option<pulp::x86::V4>,
 }
 
 impl RgbxToYcc {
     /// `None` without AVX2.
     fn new() -> Option<RgbxToYcc> {
         #[cfg(target_arch = "x86_64")]
-        return pulp::x86::V3::try_new().map(|simd| RgbxToYcc { simd });
+        return pulp::x86::V3::try_new().map(|simd| RgbxToYcc { simd, wide: pulp::x86::V4::try_new() });
         #[cfg(not(target_arch = "x86_64"))]
         return None;
+    }
+
+    /// The AVX2 steps only, as on a CPU without AVX-512.
+    #[cfg(all(test, target_arch = "x86_64"))]
+    fn narrow(self) -> RgbxToYcc {
+        RgbxToYcc { wide: None, ..self }
+    }
+
+    /// The leading pixels of `src` converted sixteen at a time; how many.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn convert_rgbx_wide(simd: pulp::x86::V4, src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8]) -> usize {
+        use pulp::bytemuck::cast;
+        use std::arch::x86_64::__m512i;
+        let (f, bw) = (simd.avx512f, simd.avx512bw);
+        let pairs = |a: i16, b: i16| -> __m512i { cast([[a, b]; 16]) };
+        const RG: [u8; 16] = [0, 0x80, 1, 0x80, 4, 0x80, 5, 0x80, 8, 0x80, 9, 0x80, 12, 0x80, 13, 0x80];
+        const BG: [u8; 16] = [2, 0x80, 1, 0x80, 6, 0x80, 5, 0x80, 10, 0x80, 9, 0x80, 14, 0x80, 13, 0x80];
+        // After the packs, lane `l` holds Y, Cb, Cr, Cr of pixels 4l..4l+4 as its four dwords:
+        // gathered, each channel's sixteen bytes in pixel order.
+        const GATHER: [i32; 16] = [0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15];
+        let (rg_of, bg_of, gather): (__m512i, __m512i, __m512i) = (cast([RG; 4]), cast([BG; 4]), cast(GATHER));
+        let (y_rg, y_bg) = (pairs(19595, 22086), pairs(7471, 16384));
+        let (cb_rg, half_first) = (pairs(-11059, -21709), pairs(16384, 0));
+        let cr_bg = pairs(-5329, -27439);
+        let y_round: __m512i = cast([32768i32; 16]);
+        let c_round: __m512i = cast([(128i32 << 16) + 32767; 16]);
+        let chunks = (src.len() / 64).min(y.len() / 16).min(cb.len() / 16).min(cr.len() / 16);
+        for (((sixteen, y), cb), cr) in src.chunks_exact(64).zip(y.chunks_exact_mut(16)).zip(cb.chunks_exact_mut(16)).zip(cr.chunks_exact_mut(16)).take(chunks)
+        {
+            let Ok(sixteen) = <[u8; 64]>::try_from(sixteen) else { return 0 };
+            let px: __m512i = cast(sixteen);
+            let (rg, bg) = (bw._mm512_shuffle_epi8(px, rg_of), bw._mm512_shuffle_epi8(px, bg_of));
+            let luma = f._mm512_add_epi32(bw._mm512_madd_epi16(rg, y_rg), bw._mm512_madd_epi16(bg, y_bg));
+            let luma = f._mm512_srli_epi32::<16>(f._mm512_add_epi32(luma, y_round));
+            let blue = f._mm512_slli_epi32::<1>(bw._mm512_madd_epi16(bg, half_first));
+            let blue = f._mm512_add_epi32(bw._mm512_madd_epi16(rg, cb_rg), blue);
+            let blue = f._mm512_srai_epi32::<16>(f._mm512_add_epi32(blue, c_round));
+            let red = f._mm512_slli_epi32::<1>(bw._mm512_madd_epi16(rg, half_first));
+            let red = f._mm512_add_epi32(bw._mm512_madd_epi16(bg, cr_bg), red);
+            let red = f._mm512_srai_epi32::<16>(f._mm512_add_epi32(red, c_round));
+            let packed = bw._mm512_packus_epi16(bw._mm512_packs_epi32(luma, blue), bw._mm512_packs_epi32(red, red));
+            let bytes: [[u8; 16]; 4] = cast(f._mm512_permutexvar_epi32(gather, packed));
+            y.copy_from_slice(&bytes[0]);
+            cb.copy_from_slice(&bytes[1]);
+            cr.copy_from_slice(&bytes[2]);
+        }
+        chunks * 16
     }
 
     /// The leading pixels of `src` converted, a multiple of eight; how many.
@@ -463,6 +518,11 @@ impl RgbxToYcc {
     fn convert_rgbx(self, src: &[u8], y: &mut [u8], cb: &mut [u8], cr: &mut [u8]) -> usize {
         use pulp::bytemuck::cast;
         use std::arch::x86_64::__m256i;
+        let done = match self.wide {
+            Some(wide) => Self::convert_rgbx_wide(wide, src, y, cb, cr),
+            None => 0,
+        };
+        let (src, y, cb, cr) = (&src[done * 4..], &mut y[done..], &mut cb[done..], &mut cr[done..]);
         let simd = self.simd;
         let (avx2, pairs) = (simd.avx2, |a: i16, b: i16| -> __m256i { cast([[a, b]; 8]) });
         // Per 128-bit half (four pixels): (R, G) and (B, G) as 16-bit pairs.
@@ -496,7 +556,7 @@ impl RgbxToYcc {
                 cr[half..half + 4].copy_from_slice(&bytes[at + 8..at + 12]);
             }
         }
-        chunks * 8
+        done + chunks * 8
     }
 }
 
@@ -811,12 +871,13 @@ mod tests {
             return;
         };
         // Every (R, G) with B at its extremes and its middle, and every (G, B) with R so; a row
-        // of 70 pixels so the eight-pixel steps leave a remainder to the plain loop.
+        // of 78 pixels so the sixteen-pixel steps leave eight to the AVX2 step and six to the
+        // plain loop.
         for fixed in [0u8, 1, 127, 128, 254, 255] {
             for first in 0..=255u8 {
-                let row: Vec<u8> = (0..70u32)
+                let row: Vec<u8> = (0..78u32)
                     .flat_map(|i| {
-                        let second = (i * 255 / 69) as u8;
+                        let second = (i * 255 / 77) as u8;
                         [[first, second, fixed, 9], [fixed, first, second, 9]]
                     })
                     .flatten()
@@ -829,6 +890,13 @@ mod tests {
                 let [y, cb, cr] = &mut wide;
                 convert_row::<4>(&row, y, cb, cr, Some(to_ycc));
                 assert_eq!(wide, plain, "first {first}, fixed {fixed}");
+                let mut narrow = plain.clone().map(|mut c| {
+                    c.fill(0);
+                    c
+                });
+                let [y, cb, cr] = &mut narrow;
+                convert_row::<4>(&row, y, cb, cr, Some(to_ycc.narrow()));
+                assert_eq!(narrow, plain, "first {first}, fixed {fixed}, AVX2 steps only");
             }
         }
     }

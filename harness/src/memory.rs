@@ -1,13 +1,19 @@
-//! How the process's allocator treats the memory a training step frees.
+//! How the process's allocator treats the memory it frees.
 //!
 //! The `precritic` binary and the `native_train` bench run on mimalloc. mimalloc hands memory that
 //! stayed free for its `purge_delay` (a second in mimalloc 3) back to the kernel, and the kernel
-//! zeroes each page again when it is next touched. A training step frees and re-allocates its
-//! activations and gradients, gigabytes at a 0.5B shape, on a rhythm slower than that: with
-//! purging on, a sixth of a realistic-shape LoRA step's CPU time was the kernel zeroing pages
-//! (`perf`), and the step ran 1.34–1.48x slower (two runs each, `MIMALLOC_PURGE_DELAY=-1` against
-//! the default, one command). Kept, the process stays at the peak a step reaches anyway (+8 % max
-//! RSS there). On the embedded base's small steps it changes nothing measurable.
+//! zeroes each page again when it is next touched. Two of precritic's jobs free and re-allocate
+//! big buffers on a rhythm slower than that, so purging costs them the zeroing and gains nothing:
+//! their memory returns to the same peak anyway.
+//! - A training step's activations and gradients, gigabytes at a 0.5B shape: with purging on, a
+//!   sixth of a realistic-shape LoRA step's CPU time was the kernel zeroing pages (`perf`), and the
+//!   step ran 1.34–1.48x slower (two runs each, `MIMALLOC_PURGE_DELAY=-1` against the default, one
+//!   command). Kept, the process stays at the peak a step reaches anyway (+8 % max RSS there).
+//! - A coordinator's request bodies (a UI-TARS call carries its history screenshots as base64,
+//!   megabytes a step): at 1 024 concurrent episodes (`perf fleet`) the page faults of bodies
+//!   built in purged memory were the biggest kernel cost after the sockets' copies.
+//!
+//! This module only sets and reads the option; the binary decides which commands keep memory.
 
 /// `mi_option_purge_delay` in mimalloc 3's `mi_option_e` (the version `libmimalloc-sys` builds by
 /// default; the bindings do not name it).
