@@ -75,8 +75,9 @@ impl ModelClient {
             .user_agent(concat!("precritic/", env!("CARGO_PKG_VERSION")))
             // No cap on idle connections: each endpoint's semaphore already bounds the calls in
             // flight, so the pool holds at most that many, and each call goes out on one it
-            // already has. A cap below the concurrency (it was 64) made every call past it a new
-            // TCP connection: two connects a step at 1 024 concurrent episodes (`perf fleet`).
+            // already has. A cap below the concurrency (it was 64) closed the connections past it
+            // and opened new ones for later calls (`perf fleet` at 1 024 episodes: the client
+            // shut down ~100 a second).
             .build()
             .map_err(|e| ComponentError::fatal(format!("building the HTTP client: {e}")))?;
         let backoff = Arc::new(Backoff::new(options.backoff_base, options.backoff_max));
