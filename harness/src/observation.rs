@@ -190,7 +190,8 @@ impl Screenshot {
 
     /// `image` is this screenshot's PNG as it came (sent unchanged).
     fn carries_own_bytes(&self, image: &ImageData) -> bool {
-        self.id_hashes_png && image.sha256 == *self.id
+        // Mime and size first: a prepared JPEG's hash is not computed to find it is not the PNG.
+        self.id_hashes_png && image.mime == "image/png" && image.size == self.size && image.sha256() == &*self.id
     }
 
     /// True for a [`Screenshot::released`] one.

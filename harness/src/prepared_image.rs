@@ -4,7 +4,7 @@
 //! observation types depending on the client.
 
 use std::fmt;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use serde::{Deserialize, Serialize};
 
@@ -28,14 +28,15 @@ impl ImagePolicy {
 }
 
 /// Encoded image bytes ready to send, with their content hash (for the cache key).
-#[derive(Clone, PartialEq, Eq)]
+#[derive(Clone)]
 pub struct ImageData {
     /// MIME type (`image/png`, `image/jpeg`).
     pub mime: &'static str,
     /// The bytes.
     pub bytes: Arc<[u8]>,
-    /// Hex SHA-256 of the bytes.
-    pub sha256: String,
+    /// Hex SHA-256 of the bytes, given or computed on the first [`ImageData::sha256`] and shared
+    /// by the clones.
+    sha256: Arc<OnceLock<String>>,
     /// Width and height as sent.
     pub size: crate::Size,
 }
@@ -43,7 +44,19 @@ pub struct ImageData {
 impl ImageData {
     /// Bytes of `mime` whose hex SHA-256 is `sha256`, `size` as the model sees them.
     pub fn new(mime: &'static str, bytes: Arc<[u8]>, sha256: String, size: crate::Size) -> Self {
-        ImageData { mime, bytes, sha256, size }
+        ImageData { mime, bytes, sha256: Arc::new(OnceLock::from(sha256)), size }
+    }
+
+    /// Bytes whose hash is computed only if something asks for it. Only the response cache's key
+    /// and `inspect` do, so a prepared image (the critic's JPEG, hundreds of kilobytes every step)
+    /// is not hashed on a run without a cache.
+    pub fn hashed_on_demand(mime: &'static str, bytes: Arc<[u8]>, size: crate::Size) -> Self {
+        ImageData { mime, bytes, sha256: Arc::default(), size }
+    }
+
+    /// Hex SHA-256 of the bytes (or the hash [`ImageData::new`] was given).
+    pub fn sha256(&self) -> &str {
+        self.sha256.get_or_init(|| crate::observation::hex_sha256(&self.bytes))
     }
 
     /// Append the bytes in standard base64 (with padding) to `out`. Not kept: a history
@@ -63,9 +76,19 @@ impl ImageData {
     }
 }
 
+impl PartialEq for ImageData {
+    fn eq(&self, other: &Self) -> bool {
+        self.mime == other.mime && self.size == other.size && self.bytes == other.bytes && self.sha256() == other.sha256()
+    }
+}
+
+impl Eq for ImageData {}
+
 impl fmt::Debug for ImageData {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "ImageData({}, {}, {} bytes, {})", self.mime, self.size, self.bytes.len(), &self.sha256[..12.min(self.sha256.len())])
+        // Not computed for a debug line: a hash not asked for yet shows as `-`.
+        let sha256 = self.sha256.get().map_or("-", |h| &h[..12.min(h.len())]);
+        write!(f, "ImageData({}, {}, {} bytes, {})", self.mime, self.size, self.bytes.len(), sha256)
     }
 }
 

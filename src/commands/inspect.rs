@@ -178,7 +178,7 @@ pub(crate) fn inspect(args: InspectArgs) -> Result<ExitCode> {
                 for part in &m.content {
                     match part {
                         Part::Text(t) => println!("{t}"),
-                        Part::Image(i) => println!("[image {} {}x{}, {} bytes, sha256 {}]", i.mime, i.size.width, i.size.height, i.bytes.len(), i.sha256),
+                        Part::Image(i) => println!("[image {} {}x{}, {} bytes, sha256 {}]", i.mime, i.size.width, i.size.height, i.bytes.len(), i.sha256()),
                     }
                 }
             }

@@ -517,8 +517,7 @@ pub fn prepare(png: &[u8], original: Size, policy: ImagePolicy) -> Result<ImageD
         })
     })?;
     scratch::give(px);
-    let sha256 = hex_sha256(&bytes);
-    Ok(ImageData::new(mime, Arc::from(bytes), sha256, target))
+    Ok(ImageData::hashed_on_demand(mime, Arc::from(bytes), target))
 }
 
 #[cfg(test)]
@@ -539,6 +538,11 @@ mod tests {
         assert_eq!(d.mime, "image/jpeg");
         let back = decode_rgb(&d.bytes).unwrap();
         assert_eq!(back.dimensions(), (924, 2100));
+        // Hashed when asked, once for all its clones.
+        let copy = d.clone();
+        assert!(format!("{d:?}").ends_with(", -)"), "not hashed before it is asked: {d:?}");
+        assert_eq!(d.sha256(), hex_sha256(&d.bytes));
+        assert!(format!("{copy:?}").ends_with(&format!(", {})", &d.sha256()[..12])), "the clone shares it: {copy:?}");
     }
 
     #[test]
@@ -575,10 +579,10 @@ mod tests {
         let shot = Screenshot::from_png(png(64, 32), Size::new(64, 32));
         let d = prepare_screenshot(&shot, ImagePolicy::NATIVE_PNG).unwrap();
         assert!(Arc::ptr_eq(&d.bytes, &shot.png().unwrap()), "no second copy of the bytes");
-        assert_eq!(d.sha256, shot.id());
-        assert_eq!(d.sha256, hex_sha256(&shot.png().unwrap()));
+        assert_eq!(d.sha256(), shot.id());
+        assert_eq!(d.sha256(), hex_sha256(&shot.png().unwrap()));
         let renamed = Screenshot::from_png(png(64, 32), Size::new(64, 32)).with_recorded_id(&"0".repeat(64));
-        assert_eq!(prepare_screenshot(&renamed, ImagePolicy::NATIVE_PNG).unwrap().sha256, shot.id(), "a recorded id is not the bytes' hash");
+        assert_eq!(prepare_screenshot(&renamed, ImagePolicy::NATIVE_PNG).unwrap().sha256(), shot.id(), "a recorded id is not the bytes' hash");
     }
 
     #[test]

@@ -208,7 +208,7 @@ pub fn cache_view(endpoint: &Endpoint, req: &ChatRequest) -> Value {
                 .iter()
                 .map(|p| match p {
                     Part::Text(t) => json!({"text": t}),
-                    Part::Image(img) => json!({"image_sha256": img.sha256, "mime": img.mime, "size": [img.size.width, img.size.height]}),
+                    Part::Image(img) => json!({"image_sha256": img.sha256(), "mime": img.mime, "size": [img.size.width, img.size.height]}),
                 })
                 .collect();
             json!({"role": role_name(m.role), "content": parts})
