@@ -871,13 +871,13 @@ mod tests {
             return;
         };
         // Every (R, G) with B at its extremes and its middle, and every (G, B) with R so; a row
-        // of 78 pixels so the sixteen-pixel steps leave eight to the AVX2 step and six to the
-        // plain loop.
+        // of 158 pixels (two each turn) so the sixteen-pixel steps leave eight to the AVX2 step
+        // and six to the plain loop.
         for fixed in [0u8, 1, 127, 128, 254, 255] {
             for first in 0..=255u8 {
-                let row: Vec<u8> = (0..78u32)
+                let row: Vec<u8> = (0..79u32)
                     .flat_map(|i| {
-                        let second = (i * 255 / 77) as u8;
+                        let second = (i * 255 / 78) as u8;
                         [[first, second, fixed, 9], [fixed, first, second, 9]]
                     })
                     .flatten()
