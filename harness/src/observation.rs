@@ -8,7 +8,10 @@ use sha2::{Digest, Sha256};
 
 use crate::action::ActionSpace;
 use crate::geometry::{Rect, Size};
-use crate::prepared_image::{ImageData, ImagePolicy};
+use crate::prepared_image::{hex, ImageData, ImagePolicy};
+// Where it always was for callers; it lives below this module, beside the hash it computes for
+// prepared images.
+pub use crate::prepared_image::hex_sha256;
 
 /// The three platforms of OS-Critic Bench and the paper's online experiments.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -394,21 +397,6 @@ impl Observation {
     pub fn modal(&self) -> Option<&UiElement> {
         self.elements.as_ref()?.iter().rev().find(|e| e.modal)
     }
-}
-
-/// Lower-case hex SHA-256 of `bytes`.
-pub fn hex_sha256(bytes: &[u8]) -> String {
-    crate::cpu_stages::measure(crate::cpu_stages::Stage::ContentHash, || hex(&Sha256::digest(bytes)))
-}
-
-fn hex(bytes: &[u8]) -> String {
-    const DIGITS: &[u8; 16] = b"0123456789abcdef";
-    let mut s = String::with_capacity(bytes.len() * 2);
-    for b in bytes {
-        s.push(char::from(DIGITS[usize::from(b >> 4)]));
-        s.push(char::from(DIGITS[usize::from(b & 15)]));
-    }
-    s
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@ use std::fmt;
 use std::sync::{Arc, OnceLock};
 
 use serde::{Deserialize, Serialize};
+use sha2::Digest as _;
 
 use crate::geometry::ResizeParams;
 
@@ -56,7 +57,7 @@ impl ImageData {
 
     /// Hex SHA-256 of the bytes (or the hash [`ImageData::new`] was given).
     pub fn sha256(&self) -> &str {
-        self.sha256.get_or_init(|| crate::observation::hex_sha256(&self.bytes))
+        self.sha256.get_or_init(|| hex_sha256(&self.bytes))
     }
 
     /// Append the bytes in standard base64 (with padding) to `out`. Not kept: a history
@@ -90,6 +91,21 @@ impl fmt::Debug for ImageData {
         let sha256 = self.sha256.get().map_or("-", |h| &h[..12.min(h.len())]);
         write!(f, "ImageData({}, {}, {} bytes, {})", self.mime, self.size, self.bytes.len(), sha256)
     }
+}
+
+/// Lower-case hex SHA-256 of `bytes`.
+pub fn hex_sha256(bytes: &[u8]) -> String {
+    crate::cpu_stages::measure(crate::cpu_stages::Stage::ContentHash, || hex(&sha2::Sha256::digest(bytes)))
+}
+
+pub(crate) fn hex(bytes: &[u8]) -> String {
+    const DIGITS: &[u8; 16] = b"0123456789abcdef";
+    let mut s = String::with_capacity(bytes.len() * 2);
+    for b in bytes {
+        s.push(char::from(DIGITS[usize::from(b >> 4)]));
+        s.push(char::from(DIGITS[usize::from(b & 15)]));
+    }
+    s
 }
 
 #[cfg(test)]
